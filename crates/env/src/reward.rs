@@ -1,0 +1,100 @@
+//! The seed's reward R = R1 + R2, with its sign as intended: R1 grows as the attitude
+//! error shrinks.
+
+use std::collections::BTreeMap;
+
+use astrodog_sim::{attitude, Frame, NUM_JOINTS};
+use nalgebra::{UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
+
+/// Weights of the reward terms. The seed prints negative attitude weights, which would
+/// reward large errors; the intent (and these defaults) is positive.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RewardConfig {
+    /// Per-axis weights of `exp(-e^2)` (roll, pitch, yaw).
+    pub attitude_weights: [f64; 3],
+    /// Added on each step with any self-collision (the seed's r1).
+    pub self_collision: f64,
+    /// Added per joint whose drive torque reverses direction (the seed's r2).
+    pub motor_reversal: f64,
+}
+
+impl Default for RewardConfig {
+    fn default() -> Self {
+        Self {
+            attitude_weights: [1.0, 1.0, 1.0],
+            self_collision: -0.03,
+            motor_reversal: -0.001,
+        }
+    }
+}
+
+/// Per-axis attitude error (rad) of a frame against a target.
+pub fn attitude_error(frame: &Frame, target: &UnitQuaternion<f64>) -> Vector3<f64> {
+    let [w, x, y, z] = frame.quat_wxyz;
+    let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
+    attitude::error(&q, target)
+}
+
+/// The reward's memory between steps (the previous torque signs).
+pub struct RewardState {
+    cfg: RewardConfig,
+    target: UnitQuaternion<f64>,
+    last_sign: [f64; NUM_JOINTS],
+}
+
+impl RewardState {
+    /// Starts an episode's reward toward a target attitude.
+    pub fn new(cfg: RewardConfig, target: UnitQuaternion<f64>) -> Self {
+        Self {
+            cfg,
+            target,
+            last_sign: [0.0; NUM_JOINTS],
+        }
+    }
+
+    /// The terms for a frame, by name, with their sum under `total`.
+    pub fn terms(&mut self, frame: &Frame) -> BTreeMap<String, f64> {
+        let e = attitude_error(frame, &self.target);
+        let w = self.cfg.attitude_weights;
+        let r1 = [
+            w[0] * (-e.x * e.x).exp(),
+            w[1] * (-e.y * e.y).exp(),
+            w[2] * (-e.z * e.z).exp(),
+        ];
+        let collision = if frame.self_collisions.is_empty() {
+            0.0
+        } else {
+            self.cfg.self_collision
+        };
+        let mut reversals = 0;
+        for k in 0..NUM_JOINTS {
+            let s = if frame.tau[k] > 0.0 {
+                1.0
+            } else if frame.tau[k] < 0.0 {
+                -1.0
+            } else {
+                0.0
+            };
+            if s != 0.0 && self.last_sign[k] != 0.0 && s != self.last_sign[k] {
+                reversals += 1;
+            }
+            if s != 0.0 {
+                self.last_sign[k] = s;
+            }
+        }
+        let reversal = self.cfg.motor_reversal * reversals as f64;
+        let mut m = BTreeMap::new();
+        m.insert("r1_roll".into(), r1[0]);
+        m.insert("r1_pitch".into(), r1[1]);
+        m.insert("r1_yaw".into(), r1[2]);
+        m.insert("r2_self_collision".into(), collision);
+        m.insert("r2_motor_reversal".into(), reversal);
+        m.insert(
+            "total".into(),
+            r1.iter().sum::<f64>() + collision + reversal,
+        );
+        m
+    }
+}

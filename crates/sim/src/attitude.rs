@@ -1,0 +1,83 @@
+//! Attitude conventions: Euler angles and the singularity-free attitude error.
+//!
+//! Euler angles are roll, pitch, yaw with `R = Rz(yaw) * Rx(roll) * Ry(pitch)` (z-x-y,
+//! intrinsic): yaw is the heading about world z, roll the middle angle in [-90, 90] deg,
+//! pitch in (-180, 180] deg. The seed's pitch maneuver (pitch to +-140 deg with roll =
+//! yaw = 0) is then continuous, which the usual z-y-x order (pitch the middle angle,
+//! folding at +-90 deg) is not; the singularity sits at roll = +-90 deg instead.
+
+use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
+
+/// Rotation from Euler angles (rad): `[roll, pitch, yaw]`.
+pub fn from_euler(rpy: [f64; 3]) -> UnitQuaternion<f64> {
+    let [roll, pitch, yaw] = rpy;
+    UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw)
+        * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), roll)
+        * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), pitch)
+}
+
+/// Euler angles (rad) `[roll, pitch, yaw]` of a rotation, in this module's convention.
+pub fn to_euler(q: &UnitQuaternion<f64>) -> [f64; 3] {
+    let r: Rotation3<f64> = q.to_rotation_matrix();
+    let m: &Matrix3<f64> = r.matrix();
+    let roll = m[(2, 1)].clamp(-1.0, 1.0).asin();
+    let pitch = (-m[(2, 0)]).atan2(m[(2, 2)]);
+    let yaw = (-m[(0, 1)]).atan2(m[(1, 1)]);
+    [roll, pitch, yaw]
+}
+
+/// Attitude error (rad): the rotation vector of `target^-1 * q`, in the target's body
+/// axes. For an error about one axis it equals the plain angle about that axis.
+pub fn error(q: &UnitQuaternion<f64>, target: &UnitQuaternion<f64>) -> Vector3<f64> {
+    (target.inverse() * q).scaled_axis()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn euler_round_trip_over_the_seed_maneuvers() {
+        for pitch in (-179..=180).step_by(7) {
+            for roll in [-80.0f64, -15.0, 0.0, 30.0, 85.0] {
+                for yaw in [-170.0f64, -90.0, 0.0, 45.0, 90.0] {
+                    let rpy = [
+                        roll.to_radians(),
+                        (pitch as f64).to_radians(),
+                        yaw.to_radians(),
+                    ];
+                    let back = to_euler(&from_euler(rpy));
+                    for k in 0..3 {
+                        let d = (back[k] - rpy[k] + std::f64::consts::PI)
+                            .rem_euclid(2.0 * std::f64::consts::PI)
+                            - std::f64::consts::PI;
+                        assert!(d.abs() < 1e-9, "{rpy:?} -> {back:?}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn pitch_sweep_through_140_degrees_is_continuous() {
+        let mut last = to_euler(&from_euler([0.0, -140f64.to_radians(), 0.0]));
+        for i in -1400..=1400 {
+            let p = (i as f64 / 10.0).to_radians();
+            let e = to_euler(&from_euler([0.0, p, 0.0]));
+            assert!((e[1] - p).abs() < 1e-9 && e[0].abs() < 1e-9 && e[2].abs() < 1e-9);
+            assert!((e[1] - last[1]).abs() < 0.01);
+            last = e;
+        }
+    }
+
+    #[test]
+    fn single_axis_error_is_the_plain_angle() {
+        let t = from_euler([0.0, 0.0, 0.0]);
+        let e = error(&from_euler([0.0, 140f64.to_radians(), 0.0]), &t);
+        assert!((e.y - 140f64.to_radians()).abs() < 1e-9 && e.x.abs() < 1e-12 && e.z.abs() < 1e-12);
+        let e = error(&from_euler([-0.5, 0.0, 0.0]), &t);
+        assert!((e.x + 0.5).abs() < 1e-12);
+        let e = error(&from_euler([0.0, 0.0, 1.2]), &from_euler([0.0, 0.0, 0.2]));
+        assert!((e.z - 1.0).abs() < 1e-12);
+    }
+}

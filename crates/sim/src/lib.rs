@@ -1,0 +1,42 @@
+//! astrodog-sim: the A1 quadruped from its URDF as one rapier multibody in weak-gravity
+//! free fall, or on the planar air-bearing platform.
+//!
+//! - [`Robot`]: the URDF, parsed and validated (urdf-rs), the one source of the robot's
+//!   numbers.
+//! - [`Sim`]: rapier multibody, PD joint drive with the URDF's torque and speed limits,
+//!   self-collision, and the momentum projection that keeps flight physical.
+//! - [`Scenario`], [`Script`]: the TOML files that start and drive a maneuver.
+//! - [`Frame`]: the state after each control step, as every sink consumes it.
+//! - [`reference`]: the attitude that conservation of momentum implies for a recorded
+//!   joint motion, computed without rapier, to check the simulator.
+
+pub mod attitude;
+mod config;
+mod error;
+mod frame;
+pub mod reference;
+mod robot;
+mod scenario;
+mod script;
+mod sim;
+
+pub use config::{Fidelity, SelfCollision, SimConfig};
+pub use error::{Result, SimError};
+pub use frame::{Frame, FrameRecord, SelfContact, TrajectoryHeader, TRAJECTORY_FORMAT};
+pub use robot::{
+    Geometry, Inertial, JointLimits, Link, LinkJoint, Pose, Robot, Shape, JOINT_NAMES, NUM_JOINTS,
+};
+pub use scenario::{Initial, Scenario, Success, Target};
+pub use script::{JointWave, Script};
+pub use sim::{InitialState, Momentum, Sim};
+
+impl Scenario {
+    /// The initial state of this scenario for a robot.
+    pub fn initial_state(&self, robot: &Robot) -> Result<InitialState> {
+        Ok(InitialState {
+            attitude_rpy: self.initial.attitude_deg.map(f64::to_radians),
+            body_rate: self.initial.body_rate_dps.map(f64::to_radians),
+            joints: self.initial_joints(robot)?,
+        })
+    }
+}

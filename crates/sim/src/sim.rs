@@ -1,0 +1,905 @@
+//! The simulator: the robot as one rapier multibody in free fall (or on the planar
+//! air-bearing platform), driven by the seed's PD law.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use nalgebra::{Matrix3, Matrix6, UnitQuaternion, Vector3, Vector6};
+use rapier3d::math::{Pose as RPose, Rotation as RRot, Vector as RVec};
+use rapier3d::prelude::*;
+use rapier3d_urdf::{UrdfLoaderOptions, UrdfMultibodyOptions, UrdfRobot};
+
+use crate::attitude;
+use crate::config::{SelfCollision, SimConfig};
+use crate::error::{Result, SimError};
+use crate::frame::{Frame, SelfContact};
+use crate::robot::{Robot, NUM_JOINTS};
+
+/// Initial state of an episode.
+#[derive(Clone, Debug, PartialEq)]
+pub struct InitialState {
+    /// Trunk attitude `[roll, pitch, yaw]` (rad), see [`crate::attitude`].
+    pub attitude_rpy: [f64; 3],
+    /// Trunk angular velocity in body axes (rad/s).
+    pub body_rate: [f64; 3],
+    /// Joint angles (rad), canonical order.
+    pub joints: [f64; NUM_JOINTS],
+}
+
+/// Total momentum of the robot and its natural scale.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Momentum {
+    /// Centre of mass (m), world frame.
+    pub com: Vector3<f64>,
+    /// Velocity of the centre of mass (m/s).
+    pub com_velocity: Vector3<f64>,
+    /// Linear momentum (kg m/s).
+    pub linear: Vector3<f64>,
+    /// Angular momentum about the centre of mass (kg m^2/s), world frame.
+    pub angular: Vector3<f64>,
+    /// Natural scale of the angular momentum: sum over links of |I w| + |r x m v|, with
+    /// r and v relative to the centre of mass.
+    pub angular_scale: f64,
+    /// Natural scale of the linear momentum: sum over links of |m v| relative to the COM.
+    pub linear_scale: f64,
+}
+
+/// A contact point between two links, carried to their current poses.
+#[derive(Clone, Copy)]
+struct ContactPoint {
+    /// Robot link indices.
+    a: usize,
+    b: usize,
+    /// Gap along the normal (m); negative is penetration.
+    gap: f64,
+    /// Midpoint of the two surface points.
+    point: Vector3<f64>,
+    /// Unit normal from link a toward link b.
+    normal: Vector3<f64>,
+}
+
+/// Per-link data the momentum computations need, in f64.
+struct LinkState {
+    mass: f64,
+    com: Vector3<f64>,
+    inertia: Matrix3<f64>,
+    v: Vector3<f64>,
+    w: Vector3<f64>,
+}
+
+/// The robot in flight.
+pub struct Sim {
+    robot: Robot,
+    cfg: SimConfig,
+    gravity: RVec,
+    params: IntegrationParameters,
+    pipeline: PhysicsPipeline,
+    islands: IslandManager,
+    broad_phase: DefaultBroadPhase,
+    narrow_phase: NarrowPhase,
+    bodies: RigidBodySet,
+    colliders: ColliderSet,
+    impulse_joints: ImpulseJointSet,
+    multibody_joints: MultibodyJointSet,
+    soft_bodies: SoftBodySet,
+    ccd: CCDSolver,
+    /// Any joint of the multibody, to reach it.
+    mb_handle: MultibodyJointHandle,
+    /// Multibody link id of each robot link (robot.links order).
+    link_ids: Vec<usize>,
+    /// Generalized-coordinate index of each actuated joint.
+    joint_dof: [usize; NUM_JOINTS],
+    /// Multibody link id of each actuated joint's child link.
+    joint_link: [usize; NUM_JOINTS],
+    /// Robot link index of each collider.
+    collider_link: HashMap<ColliderHandle, usize>,
+    /// Number of generalized velocities of the root (6 free, 3 planar).
+    root_dofs: usize,
+    total_mass: f64,
+    /// Momentum the flight must keep: linear (changing only by M g dt) and angular.
+    p_target: Vector3<f64>,
+    l_target: Vector3<f64>,
+    targets: [f64; NUM_JOINTS],
+    t: f64,
+    steps: u64,
+    contacts: Vec<SelfContact>,
+    speed_clamps: u64,
+}
+
+fn nvec(v: RVec) -> Vector3<f64> {
+    Vector3::new(v.x as f64, v.y as f64, v.z as f64)
+}
+
+fn nquat(q: RRot) -> UnitQuaternion<f64> {
+    UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+        q.w as f64, q.x as f64, q.y as f64, q.z as f64,
+    ))
+}
+
+impl Sim {
+    /// Builds the simulator for a robot loaded from `urdf_path`.
+    pub fn from_urdf_file(
+        path: impl AsRef<Path>,
+        cfg: SimConfig,
+        init: &InitialState,
+    ) -> Result<Self> {
+        Self::new(Robot::from_file(path)?, cfg, init)
+    }
+
+    /// Builds the simulator: loads the robot into one multibody, places it in its
+    /// initial state and records the momentum the flight must keep.
+    pub fn new(robot: Robot, cfg: SimConfig, init: &InitialState) -> Result<Self> {
+        cfg.validate()?;
+        let finite = init
+            .attitude_rpy
+            .iter()
+            .chain(&init.body_rate)
+            .chain(&init.joints)
+            .all(|v| v.is_finite());
+        if !finite {
+            return Err(SimError::Config("initial state must be finite".into()));
+        }
+        for (k, q) in init.joints.iter().enumerate() {
+            let l = robot.limits[k];
+            if *q < l.lower || *q > l.upper {
+                return Err(SimError::Config(format!(
+                    "initial angle {q} of {} is outside [{}, {}]",
+                    crate::JOINT_NAMES[k],
+                    l.lower,
+                    l.upper
+                )));
+            }
+        }
+        let att = attitude::from_euler(init.attitude_rpy);
+        let q = att.quaternion();
+        let mut options = UrdfLoaderOptions {
+            create_colliders_from_collision_shapes: cfg.self_collision != SelfCollision::Off,
+            enable_joint_collisions: false,
+            shift: RPose::from_rotation(RRot::from_xyzw(
+                q.i as f32, q.j as f32, q.k as f32, q.w as f32,
+            )),
+            ..Default::default()
+        };
+        // Friction between two links acts at contact points that lie a penetration depth
+        // apart, so equal and opposite friction forces form a couple that breaks
+        // conservation of angular momentum: self-contacts are frictionless.
+        options.collider_blueprint = options.collider_blueprint.friction(0.0);
+        if matches!(
+            cfg.self_collision,
+            SelfCollision::Detect | SelfCollision::Resolve
+        ) {
+            // rapier detects; it applies no contact force (Resolve applies its own)
+            options.collider_blueprint = options
+                .collider_blueprint
+                .solver_groups(InteractionGroups::none());
+        }
+        let urdf_robot = UrdfRobot::from_robot(&robot.urdf, options, Path::new("."));
+        // rapier's link order may differ from ours: map by URDF link index.
+        let urdf_link_of: Vec<usize> = urdf_robot.links.iter().map(|l| l.urdf_link_index).collect();
+        let mut bodies = RigidBodySet::new();
+        let mut colliders = ColliderSet::new();
+        let mut multibody_joints = MultibodyJointSet::new();
+        let handles = urdf_robot.insert_using_multibody_joints(
+            &mut bodies,
+            &mut colliders,
+            &mut multibody_joints,
+            UrdfMultibodyOptions::empty(),
+        );
+        let name_to_robot_link: HashMap<&str, usize> = robot
+            .links
+            .iter()
+            .enumerate()
+            .map(|(i, l)| (l.name.as_str(), i))
+            .collect();
+        let mut body_of_link = vec![RigidBodyHandle::invalid(); robot.links.len()];
+        let mut collider_link = HashMap::new();
+        for (k, lh) in handles.links.iter().enumerate() {
+            let name = robot.urdf.links[urdf_link_of[k]].name.as_str();
+            let li = *name_to_robot_link
+                .get(name)
+                .ok_or_else(|| SimError::UrdfShape(format!("link {name} was not loaded")))?;
+            body_of_link[li] = lh.body;
+            for c in &lh.colliders {
+                collider_link.insert(c.handle, li);
+            }
+        }
+        if body_of_link
+            .iter()
+            .any(|h| *h == RigidBodyHandle::invalid())
+        {
+            return Err(SimError::UrdfShape(
+                "an empty link was dropped by the loader; give every link an inertial".into(),
+            ));
+        }
+        let mb_handle = handles
+            .joints
+            .iter()
+            .find_map(|j| j.joint)
+            .ok_or_else(|| SimError::UrdfShape("the robot has no joints".into()))?;
+        let root_body = body_of_link[0];
+        let mut root_dofs = 6;
+        if cfg.planar {
+            // The air-bearing platform: a fixed anchor and a joint leaving the trunk free
+            // to translate in x and z and to rotate about y.
+            let anchor = bodies.insert(RigidBodyBuilder::fixed());
+            let joint = GenericJointBuilder::new(
+                JointAxesMask::LIN_Y | JointAxesMask::ANG_X | JointAxesMask::ANG_Z,
+            )
+            .local_frame1(RPose::IDENTITY)
+            .local_frame2(RPose::IDENTITY)
+            .contacts_enabled(false)
+            .build();
+            multibody_joints
+                .insert(anchor, root_body, joint, true)
+                .ok_or_else(|| {
+                    SimError::Config("cannot mount the trunk on the planar platform".into())
+                })?;
+            root_dofs = 3;
+        }
+        let mut link_ids = Vec::with_capacity(robot.links.len());
+        {
+            let (mb, _) = multibody_joints
+                .get_mut(mb_handle)
+                .expect("handle just created");
+            for h in &body_of_link {
+                let id = mb
+                    .links()
+                    .find(|l| l.rigid_body_handle() == *h)
+                    .map(|l| l.link_id())
+                    .ok_or_else(|| {
+                        SimError::UrdfShape("a link is not part of the robot's multibody".into())
+                    })?;
+                link_ids.push(id);
+            }
+        }
+        let mut joint_dof = [0usize; NUM_JOINTS];
+        let mut joint_link = [0usize; NUM_JOINTS];
+        {
+            let (mb, _) = multibody_joints
+                .get_mut(mb_handle)
+                .expect("handle just created");
+            for (li, link) in robot.links.iter().enumerate() {
+                if let Some(k) = link.parent_joint.as_ref().and_then(|j| j.actuated) {
+                    let ml = mb.link(link_ids[li]).expect("link id from this multibody");
+                    if ml.joint().ndofs() != 1 {
+                        return Err(SimError::UrdfShape(format!(
+                            "joint {} is not a 1-dof joint",
+                            crate::JOINT_NAMES[k]
+                        )));
+                    }
+                    joint_link[k] = link_ids[li];
+                    joint_dof[k] = ml.assembly_id();
+                }
+            }
+            if cfg.planar {
+                mb.set_self_contacts_enabled(cfg.self_collision != SelfCollision::Off);
+            }
+            // The multibody's default damping (0.1 on every angular dof, the free root's
+            // included) is an external drag that breaks conservation of angular momentum.
+            mb.damping_mut().fill(0.0);
+            for (k, &jl) in joint_link.iter().enumerate() {
+                let link = mb.link_mut(jl).expect("joint link");
+                let data = &mut link.joint.data;
+                data.set_motor_model(JointAxis::AngX, MotorModel::ForceBased);
+                data.set_motor_position(
+                    JointAxis::AngX,
+                    init.joints[k] as f32,
+                    cfg.kp as f32,
+                    cfg.kd as f32,
+                );
+                data.set_motor_max_force(JointAxis::AngX, robot.limits[k].effort as f32);
+            }
+            // Joint angles: displace from the URDF's zero pose.
+            mb.forward_kinematics(&bodies, true);
+            let mut disp = vec![0.0f32; mb.ndofs()];
+            for k in 0..NUM_JOINTS {
+                disp[joint_dof[k]] = init.joints[k] as f32;
+            }
+            if cfg.planar {
+                // the pitch of the trunk is the planar joint's rotation coordinate
+                disp[2] = init.attitude_rpy[1] as f32;
+            }
+            mb.apply_displacements(&disp);
+            mb.forward_kinematics(&bodies, false);
+            mb.update_rigid_bodies(&mut bodies, true);
+        }
+        let params = IntegrationParameters {
+            dt: cfg.physics_dt() as f32,
+            num_solver_iterations: cfg.solver_iterations,
+            // Recycled (stale) self-contacts apply their equal and opposite forces along
+            // different lines of action and break conservation of angular momentum.
+            contact_recycling: false,
+            // Feet reach several m/s: a wide speculative margin catches a contact before
+            // it penetrates, instead of pushing a deep penetration out afterwards.
+            normalized_prediction_distance: 0.05,
+            ..Default::default()
+        };
+        let total_mass = robot.total_mass();
+        let mut sim = Sim {
+            gravity: RVec::new(
+                cfg.gravity[0] as f32,
+                cfg.gravity[1] as f32,
+                cfg.gravity[2] as f32,
+            ),
+            robot,
+            params,
+            pipeline: PhysicsPipeline::new(),
+            islands: IslandManager::new(),
+            broad_phase: DefaultBroadPhase::new(),
+            narrow_phase: NarrowPhase::new(),
+            bodies,
+            colliders,
+            impulse_joints: ImpulseJointSet::new(),
+            multibody_joints,
+            soft_bodies: SoftBodySet::new(),
+            ccd: CCDSolver::new(),
+            mb_handle,
+            link_ids,
+            joint_dof,
+            joint_link,
+            collider_link,
+            root_dofs,
+            total_mass,
+            p_target: Vector3::zeros(),
+            l_target: Vector3::zeros(),
+            targets: init.joints,
+            t: 0.0,
+            steps: 0,
+            contacts: Vec::new(),
+            speed_clamps: 0,
+            cfg,
+        };
+        // Initial body rate: a rigid rotation of the whole robot about its centre of mass.
+        let w_world = att * Vector3::from(init.body_rate);
+        let states = sim.link_states();
+        let (com, _) = Self::com_of(&states);
+        let mut l0 = Vector3::zeros();
+        for s in &states {
+            let r = s.com - com;
+            l0 += s.inertia * w_world + s.mass * r.cross(&w_world.cross(&r));
+        }
+        sim.set_root_velocity_for(&states, &Vector3::zeros(), &l0);
+        let m = sim.momentum();
+        sim.p_target = m.linear;
+        sim.l_target = m.angular;
+        Ok(sim)
+    }
+
+    /// The robot this simulator was built from.
+    pub fn robot(&self) -> &Robot {
+        &self.robot
+    }
+
+    /// The settings in force.
+    pub fn config(&self) -> &SimConfig {
+        &self.cfg
+    }
+
+    /// Simulated time (s).
+    pub fn time(&self) -> f64 {
+        self.t
+    }
+
+    /// Control steps taken.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    /// How many times a joint speed was clamped to its URDF limit so far.
+    pub fn speed_clamps(&self) -> u64 {
+        self.speed_clamps
+    }
+
+    fn mb(&self) -> &Multibody {
+        self.multibody_joints
+            .get(self.mb_handle)
+            .expect("multibody exists")
+            .0
+    }
+
+    fn mb_mut(&mut self) -> &mut Multibody {
+        self.multibody_joints
+            .get_mut(self.mb_handle)
+            .expect("multibody exists")
+            .0
+    }
+
+    /// Joint angles (rad), canonical order.
+    pub fn joint_positions(&self) -> [f64; NUM_JOINTS] {
+        let mb = self.mb();
+        std::array::from_fn(|k| {
+            mb.link(self.joint_link[k])
+                .expect("joint link")
+                .joint()
+                .coords()[3] as f64
+        })
+    }
+
+    /// Joint speeds (rad/s), canonical order.
+    pub fn joint_velocities(&self) -> [f64; NUM_JOINTS] {
+        let u = self.mb().generalized_velocity();
+        std::array::from_fn(|k| u[self.joint_dof[k]] as f64)
+    }
+
+    /// World pose of robot link `i` (robot.links order): translation and rotation.
+    pub fn link_pose(&self, i: usize) -> (Vector3<f64>, UnitQuaternion<f64>) {
+        let p = self
+            .mb()
+            .link(self.link_ids[i])
+            .expect("link")
+            .local_to_world();
+        (nvec(p.translation), nquat(p.rotation))
+    }
+
+    /// Trunk (URDF root link) attitude.
+    pub fn attitude(&self) -> UnitQuaternion<f64> {
+        self.link_pose(0).1
+    }
+
+    /// The PD torques the drive commands at the current state (N m), clamped.
+    pub fn pd_torques(&self) -> [f64; NUM_JOINTS] {
+        let q = self.joint_positions();
+        let qd = self.joint_velocities();
+        std::array::from_fn(|k| {
+            let e = self.robot.limits[k].effort;
+            (self.cfg.kp * (self.targets[k] - q[k]) - self.cfg.kd * qd[k]).clamp(-e, e)
+        })
+    }
+
+    /// Link pairs in real contact during the last control step (negative gap after any
+    /// of its physics steps), with the deepest penetration.
+    pub fn self_contacts(&self) -> &[SelfContact] {
+        &self.contacts
+    }
+
+    fn link_states(&self) -> Vec<LinkState> {
+        let mb = self.mb();
+        let u = mb.generalized_velocity();
+        self.robot
+            .links
+            .iter()
+            .zip(&self.link_ids)
+            .map(|(link, &id)| {
+                let pose = mb.link(id).expect("link").local_to_world();
+                let rot = nquat(pose.rotation);
+                let r = rot.to_rotation_matrix();
+                let inertial = &link.inertial;
+                let vel = mb.body_jacobian(id) * u;
+                LinkState {
+                    mass: inertial.mass,
+                    com: nvec(pose.translation) + rot * inertial.com,
+                    inertia: r.matrix() * inertial.inertia * r.matrix().transpose(),
+                    v: Vector3::new(vel[0] as f64, vel[1] as f64, vel[2] as f64),
+                    w: Vector3::new(vel[3] as f64, vel[4] as f64, vel[5] as f64),
+                }
+            })
+            .collect()
+    }
+
+    fn com_of(states: &[LinkState]) -> (Vector3<f64>, f64) {
+        let m: f64 = states.iter().map(|s| s.mass).sum();
+        (
+            states.iter().map(|s| s.com * s.mass).sum::<Vector3<f64>>() / m,
+            m,
+        )
+    }
+
+    fn momentum_of(states: &[LinkState]) -> Momentum {
+        let (com, m) = Self::com_of(states);
+        let linear: Vector3<f64> = states.iter().map(|s| s.v * s.mass).sum();
+        let vc = linear / m;
+        let mut angular = Vector3::zeros();
+        let mut angular_scale = 0.0;
+        let mut linear_scale = 0.0;
+        for s in states {
+            let r = s.com - com;
+            let iw = s.inertia * s.w;
+            let rmv = r.cross(&(s.v * s.mass));
+            angular += iw + rmv;
+            angular_scale += iw.norm() + r.cross(&((s.v - vc) * s.mass)).norm();
+            linear_scale += ((s.v - vc) * s.mass).norm();
+        }
+        Momentum {
+            com,
+            com_velocity: vc,
+            linear,
+            angular,
+            angular_scale,
+            linear_scale,
+        }
+    }
+
+    /// Total momentum now.
+    pub fn momentum(&self) -> Momentum {
+        Self::momentum_of(&self.link_states())
+    }
+
+    /// Changes only the root's generalized velocities so that the total momentum
+    /// becomes `(p, l)` (in planar mode: its in-plane part, Px, Pz and Ly). Every root
+    /// change is a rigid motion of the whole robot, so joint motion is untouched.
+    fn set_root_velocity_for(&mut self, states: &[LinkState], p: &Vector3<f64>, l: &Vector3<f64>) {
+        let now = Self::momentum_of(states);
+        let com = now.com;
+        let n = self.root_dofs;
+        // Centroidal momentum matrix restricted to the root's columns.
+        let mut a = Matrix6::<f64>::zeros();
+        {
+            let mb = self.mb();
+            for (s, &id) in states.iter().zip(&self.link_ids) {
+                let j = mb.body_jacobian(id);
+                for d in 0..n {
+                    let v = Vector3::new(j[(0, d)] as f64, j[(1, d)] as f64, j[(2, d)] as f64);
+                    let w = Vector3::new(j[(3, d)] as f64, j[(4, d)] as f64, j[(5, d)] as f64);
+                    let lin = v * s.mass;
+                    let ang = s.inertia * w + (s.com - com).cross(&lin);
+                    for r in 0..3 {
+                        a[(r, d)] += lin[r];
+                        a[(3 + r, d)] += ang[r];
+                    }
+                }
+            }
+        }
+        let err = Vector6::new(
+            p.x - now.linear.x,
+            p.y - now.linear.y,
+            p.z - now.linear.z,
+            l.x - now.angular.x,
+            l.y - now.angular.y,
+            l.z - now.angular.z,
+        );
+        let du: Vec<f64> = if n == 6 {
+            match a.lu().solve(&err) {
+                Some(x) => x.iter().copied().collect(),
+                None => return,
+            }
+        } else {
+            // planar: rows Px, Pz, Ly against the root's (x, z, pitch) columns
+            let rows = [0usize, 2, 4];
+            let a3 = Matrix3::from_fn(|r, c| a[(rows[r], c)]);
+            let e3 = Vector3::new(err[0], err[2], err[4]);
+            match a3.lu().solve(&e3) {
+                Some(x) => x.iter().copied().collect(),
+                None => return,
+            }
+        };
+        let mut u = self.mb_mut().generalized_velocity_mut();
+        for (d, x) in du.iter().enumerate() {
+            u[d] += *x as f32;
+        }
+    }
+
+    /// Sets the PD targets (rad), canonical order; they are clamped to the joint ranges.
+    /// A non-finite target is refused.
+    pub fn set_targets(&mut self, targets: &[f64; NUM_JOINTS]) -> Result<()> {
+        if let Some(k) = targets.iter().position(|t| !t.is_finite()) {
+            return Err(SimError::Config(format!(
+                "joint target for {} is {}",
+                crate::JOINT_NAMES[k],
+                targets[k]
+            )));
+        }
+        for ((out, t), l) in self.targets.iter_mut().zip(targets).zip(&self.robot.limits) {
+            *out = t.clamp(l.lower, l.upper);
+        }
+        let (kp, kd) = (self.cfg.kp as f32, self.cfg.kd as f32);
+        let targets = self.targets;
+        let joint_link = self.joint_link;
+        let mb = self.mb_mut();
+        for (jl, target) in joint_link.iter().zip(targets) {
+            mb.link_mut(*jl)
+                .expect("joint link")
+                .joint
+                .data
+                .set_motor_position(JointAxis::AngX, target as f32, kp, kd);
+        }
+        Ok(())
+    }
+
+    /// Advances one control step with PD targets `targets` and returns nothing; read
+    /// the state with [`Sim::frame`]. Fails on a physics blow-up.
+    pub fn step(&mut self, targets: &[f64; NUM_JOINTS]) -> Result<()> {
+        self.set_targets(targets)?;
+        self.contacts.clear();
+        let dt = self.cfg.physics_dt();
+        let g = Vector3::from(self.cfg.gravity);
+        for _ in 0..self.cfg.physics_steps {
+            self.pipeline.step(
+                self.gravity,
+                &self.params,
+                &mut self.islands,
+                &mut self.broad_phase,
+                &mut self.narrow_phase,
+                &mut self.bodies,
+                &mut self.colliders,
+                &mut self.impulse_joints,
+                &mut self.multibody_joints,
+                &mut self.soft_bodies,
+                &mut self.ccd,
+                &(),
+                &(),
+            );
+            self.p_target += g * (self.total_mass * dt);
+            self.after_physics_step();
+        }
+        self.t += 1.0 / self.cfg.control_hz;
+        self.steps += 1;
+        self.contacts.sort_by_key(|c| c.links);
+        self.check_finite()
+    }
+
+    /// Joint speed limit, self-contact impulses, then the momentum the flight must keep.
+    fn after_physics_step(&mut self) {
+        let project = self.cfg.momentum_projection;
+        let points = if self.cfg.self_collision == SelfCollision::Off {
+            Vec::new()
+        } else {
+            self.contact_points()
+        };
+        self.note_contacts(&points);
+        let resolve = self.cfg.self_collision == SelfCollision::Resolve && !points.is_empty();
+        // The speed clamp and the contact impulses are internal: whatever their numerics,
+        // they must leave the total momentum as it was before them.
+        let before = if !project && (resolve || self.speed_limited()) {
+            Some(Self::momentum_of(&self.link_states()))
+        } else {
+            None
+        };
+        let mut clamped = false;
+        {
+            let limits: [f32; NUM_JOINTS] =
+                std::array::from_fn(|k| self.robot.limits[k].velocity as f32);
+            let dofs = self.joint_dof;
+            let mut u = self.mb_mut().generalized_velocity_mut();
+            for k in 0..NUM_JOINTS {
+                let v = u[dofs[k]];
+                if v.abs() > limits[k] {
+                    u[dofs[k]] = v.clamp(-limits[k], limits[k]);
+                    clamped = true;
+                }
+            }
+        }
+        if clamped {
+            self.speed_clamps += 1;
+        }
+        if resolve {
+            self.resolve_contacts(&points);
+        }
+        if project {
+            let states = self.link_states();
+            let (p, l) = (self.p_target, self.l_target);
+            self.set_root_velocity_for(&states, &p, &l);
+        } else if let Some(m) = before {
+            let states = self.link_states();
+            self.set_root_velocity_for(&states, &m.linear, &m.angular);
+        }
+    }
+
+    /// Contact points between links as they stand now: every point of rapier's contact
+    /// manifolds (found at the start of the physics step, up to the prediction distance
+    /// apart) carried with its two links to their current poses. Returns
+    fn contact_points(&self) -> Vec<ContactPoint> {
+        let mb = self.mb();
+        let link_frame = |li: usize| -> (Vector3<f64>, UnitQuaternion<f64>) {
+            let p = mb.link(self.link_ids[li]).expect("link").local_to_world();
+            (nvec(p.translation), nquat(p.rotation))
+        };
+        let pose_of = |h: ColliderHandle, li: usize| -> (Vector3<f64>, UnitQuaternion<f64>) {
+            let (o, r) = link_frame(li);
+            match self.colliders.get(h).and_then(|c| c.position_wrt_parent()) {
+                Some(rel) => (o + r * nvec(rel.translation), r * nquat(rel.rotation)),
+                None => (o, r),
+            }
+        };
+        let mut out = Vec::new();
+        for pair in self.narrow_phase.contact_pairs() {
+            let (Some(&a), Some(&b)) = (
+                self.collider_link.get(&pair.collider1),
+                self.collider_link.get(&pair.collider2),
+            ) else {
+                continue;
+            };
+            let (o1, r1) = pose_of(pair.collider1, a);
+            let (o2, r2) = pose_of(pair.collider2, b);
+            for m in pair.manifolds() {
+                let n = r1 * nvec(m.local_n1);
+                for pt in &m.points {
+                    let p1 = o1 + r1 * nvec(pt.local_p1);
+                    let p2 = o2 + r2 * nvec(pt.local_p2);
+                    out.push(ContactPoint {
+                        a,
+                        b,
+                        gap: (p2 - p1).dot(&n),
+                        point: (p1 + p2) * 0.5,
+                        normal: n,
+                    });
+                }
+            }
+        }
+        out
+    }
+
+    /// Adds the pairs in real contact (negative gap) to this control step's report.
+    fn note_contacts(&mut self, points: &[ContactPoint]) {
+        for &ContactPoint { a, b, gap, .. } in points {
+            if gap < 0.0 {
+                let (a, b) = if a <= b { (a, b) } else { (b, a) };
+                match self.contacts.iter_mut().find(|c| c.links == [a, b]) {
+                    Some(c) => c.depth_m = c.depth_m.max(-gap),
+                    None => self.contacts.push(SelfContact {
+                        links: [a, b],
+                        depth_m: -gap,
+                    }),
+                }
+            }
+        }
+    }
+
+    /// astrodog's self-contact resolution, after rapier's step. Each contact point gives
+    /// a generalized direction g (equal and opposite unit forces at one point, the
+    /// midpoint of the two surface points, on the two links), so anything applied along
+    /// the multibody's inverse mass matrix times g is internal. Projected Gauss-Seidel on
+    /// non-negative impulses: no contact closes faster than its gap allows in the next
+    /// step, and a penetration separates at a speed proportional to its depth. (A
+    /// position-level push-out was tried and dropped: rapier's step then leaked far
+    /// more momentum through its joint constraints.)
+    fn resolve_contacts(&mut self, points: &[ContactPoint]) {
+        const ITERATIONS: usize = 4;
+        const PUSH_OUT: f64 = 0.2; // fraction of a penetration removed per physics step
+        const MAX_PUSH_SPEED: f64 = 0.5; // m/s
+        let dt = self.cfg.physics_dt();
+        let mb = self
+            .multibody_joints
+            .get(self.mb_handle)
+            .expect("multibody")
+            .0;
+        let ndofs = mb.ndofs();
+        let lu = mb.inv_augmented_mass();
+        if lu.l().nrows() != ndofs {
+            return;
+        }
+        struct Row {
+            g: nalgebra::DVector<f64>,
+            minv_g: nalgebra::DVector<f64>,
+            k: f64,
+            gap: f64,
+            lambda: f64,
+        }
+        // G(link, p, n): the generalized direction whose dot with u is the speed of the
+        // link's material point at p along n.
+        let direction = |li: usize,
+                         p: &Vector3<f64>,
+                         n: &Vector3<f64>,
+                         out: &mut nalgebra::DVector<f64>,
+                         sign: f64| {
+            let pose = mb.link(self.link_ids[li]).expect("link").local_to_world();
+            let com =
+                nvec(pose.translation) + nquat(pose.rotation) * self.robot.links[li].inertial.com;
+            let rn = (p - com).cross(n);
+            let j = mb.body_jacobian(self.link_ids[li]);
+            for d in 0..ndofs {
+                let v = n.x * j[(0, d)] as f64 + n.y * j[(1, d)] as f64 + n.z * j[(2, d)] as f64;
+                let w = rn.x * j[(3, d)] as f64 + rn.y * j[(4, d)] as f64 + rn.z * j[(5, d)] as f64;
+                out[d] += sign * (v + w);
+            }
+        };
+        let prediction = self.params.prediction_distance() as f64;
+        let mut rows: Vec<Row> = Vec::new();
+        for &ContactPoint {
+            a,
+            b,
+            gap,
+            point: p,
+            normal: n,
+        } in points
+        {
+            if gap > prediction {
+                continue;
+            }
+            let mut g = nalgebra::DVector::<f64>::zeros(ndofs);
+            direction(b, &p, &n, &mut g, 1.0);
+            direction(a, &p, &n, &mut g, -1.0);
+            let Some(sol) = lu.solve(&g.map(|x| x as f32)) else {
+                continue;
+            };
+            let minv_g = sol.map(|x| x as f64);
+            let k = g.dot(&minv_g);
+            if k > 1e-12 {
+                rows.push(Row {
+                    g,
+                    minv_g,
+                    k,
+                    gap,
+                    lambda: 0.0,
+                });
+            }
+        }
+        if rows.is_empty() {
+            return;
+        }
+        let mut u: nalgebra::DVector<f64> =
+            mb.generalized_velocity().map(|x| x as f64).into_owned();
+        for _ in 0..ITERATIONS {
+            for row in rows.iter_mut() {
+                let target = if row.gap < 0.0 {
+                    (PUSH_OUT * -row.gap / dt).min(MAX_PUSH_SPEED)
+                } else {
+                    -row.gap / dt
+                };
+                let new = (row.lambda + (target - row.g.dot(&u)) / row.k).max(0.0);
+                u.axpy(new - row.lambda, &row.minv_g, 1.0);
+                row.lambda = new;
+            }
+        }
+        let mut out = self.mb_mut().generalized_velocity_mut();
+        for d in 0..ndofs {
+            out[d] = u[d] as f32;
+        }
+    }
+
+    fn speed_limited(&self) -> bool {
+        let u = self.mb().generalized_velocity();
+        (0..NUM_JOINTS).any(|k| (u[self.joint_dof[k]] as f64).abs() > self.robot.limits[k].velocity)
+    }
+
+    fn check_finite(&self) -> Result<()> {
+        let u = self.mb().generalized_velocity();
+        if let Some(i) = u.iter().position(|v| !v.is_finite()) {
+            return Err(SimError::BlowUp {
+                t: self.t,
+                what: format!("generalized velocity {i} is {}", u[i]),
+            });
+        }
+        let (p, q) = self.link_pose(0);
+        if !(p.iter().all(|v| v.is_finite()) && q.coords.iter().all(|v| v.is_finite())) {
+            return Err(SimError::BlowUp {
+                t: self.t,
+                what: "trunk pose".into(),
+            });
+        }
+        Ok(())
+    }
+
+    /// The state now as a [`Frame`].
+    pub fn frame(&self) -> Frame {
+        let states = self.link_states();
+        let m = Self::momentum_of(&states);
+        let (base_pos, att) = self.link_pose(0);
+        let q = att.quaternion();
+        let rpy = attitude::to_euler(&att);
+        let link_poses = (0..self.robot.links.len())
+            .map(|i| {
+                let (p, r) = self.link_pose(i);
+                let c = r.quaternion();
+                [p.x, p.y, p.z, c.w, c.i, c.j, c.k]
+            })
+            .collect();
+        Frame {
+            t: self.t,
+            base_pos: base_pos.into(),
+            quat_wxyz: [q.w, q.i, q.j, q.k],
+            euler_deg: rpy.map(f64::to_degrees),
+            base_angvel: states[0].w.into(),
+            q: self.joint_positions(),
+            qd: self.joint_velocities(),
+            tau: self.pd_torques(),
+            targets: self.targets,
+            self_collisions: self.contacts.clone(),
+            link_poses,
+            com: m.com.into(),
+            linear_momentum: m.linear.into(),
+            angular_momentum: m.angular.into(),
+            angular_momentum_scale: m.angular_scale,
+        }
+    }
+
+    /// Overrides the rate of the trunk in place (used by tests of the projection).
+    #[doc(hidden)]
+    pub fn debug_root_velocity(&self) -> Vec<f64> {
+        self.mb()
+            .generalized_velocity()
+            .iter()
+            .take(self.root_dofs)
+            .map(|v| *v as f64)
+            .collect()
+    }
+}

@@ -1,0 +1,177 @@
+//! `astrodog bench`: speed and accuracy of the simulator on one thread.
+//!
+//! The motion is the vigorous 12-joint script (tests/scenarios/scripts/vigorous.toml)
+//! for 8 s from a level start in the asteroid's gravity; accuracy is the largest angle
+//! between the simulated trunk attitude and the attitude conservation of momentum
+//! implies for the recorded joint motion (astrodog_sim::reference, no rapier).
+
+use std::time::Instant;
+
+use anyhow::Result;
+use serde::Serialize;
+
+use astrodog_sim::{
+    reference, Fidelity, Frame, Robot, Scenario, Script, SelfCollision, Sim, SimConfig,
+};
+
+const SCENARIO: &str = include_str!("../tests/scenarios/cat_righting.toml");
+const SCRIPT: &str = include_str!("../tests/scenarios/scripts/vigorous.toml");
+
+/// One measured configuration.
+#[derive(Serialize)]
+struct Measure {
+    label: String,
+    substeps: usize,
+    momentum_projection: bool,
+    self_collision: SelfCollision,
+    steps_per_s: f64,
+    us_per_step: f64,
+    max_attitude_error_deg: f64,
+    angular_momentum_drift: f64,
+    self_collision_steps: usize,
+}
+
+fn measure(robot: &Robot, cfg: SimConfig, seconds: f64, label: &str) -> Result<Measure> {
+    let sc = Scenario::from_toml(SCENARIO, "cat_righting")?;
+    let script = Script::from_toml(SCRIPT, "vigorous")?;
+    let init = sc.initial_state(robot)?;
+    let mut sim = Sim::new(robot.clone(), cfg.clone(), &init)?;
+    let steps = (seconds * cfg.control_hz).round() as usize;
+    let mut frames: Vec<Frame> = Vec::with_capacity(steps + 1);
+    frames.push(sim.frame());
+    let mut busy = 0.0;
+    let mut collisions = 0;
+    for i in 1..=steps {
+        let t = (i - 1) as f64 / cfg.control_hz;
+        let targets = script.targets(t, &init.joints);
+        let start = Instant::now();
+        sim.step(&targets)?;
+        busy += start.elapsed().as_secs_f64();
+        let f = sim.frame();
+        if !f.self_collisions.is_empty() {
+            collisions += 1;
+        }
+        frames.push(f);
+    }
+    let (_, errs) = reference::attitude_errors(robot, &frames, 4);
+    let l0 = nalgebra::Vector3::from(frames[0].angular_momentum);
+    let scale = frames
+        .iter()
+        .map(|f| f.angular_momentum_scale)
+        .fold(0.0, f64::max);
+    let drift = frames
+        .iter()
+        .map(|f| (nalgebra::Vector3::from(f.angular_momentum) - l0).norm())
+        .fold(0.0, f64::max);
+    Ok(Measure {
+        label: label.into(),
+        substeps: cfg.physics_steps * cfg.solver_iterations,
+        momentum_projection: cfg.momentum_projection,
+        self_collision: cfg.self_collision,
+        steps_per_s: steps as f64 / busy,
+        us_per_step: busy / steps as f64 * 1e6,
+        max_attitude_error_deg: errs.iter().copied().fold(0.0, f64::max),
+        angular_momentum_drift: drift / scale,
+        self_collision_steps: collisions,
+    })
+}
+
+#[derive(Serialize)]
+struct Report {
+    machine: String,
+    threads: usize,
+    /// Default configuration (fast, self-collision resolved, projection on).
+    steps_per_s: f64,
+    us_per_step: f64,
+    max_attitude_error_deg: f64,
+    steps_per_s_no_self_collision: f64,
+    us_per_step_no_self_collision: f64,
+    accurate_steps_per_s: f64,
+    accurate_max_attitude_error_deg: f64,
+    /// Angular-momentum drift over the motion without the projection, relative to its natural scale.
+    momentum_drift_no_projection: f64,
+    curve: Vec<Measure>,
+}
+
+pub fn run(robot: Robot, json: bool, seconds: f64) -> Result<()> {
+    anyhow::ensure!(
+        seconds.is_finite() && seconds > 0.0 && seconds <= 600.0,
+        "--seconds must be in (0, 600]"
+    );
+    let base = SimConfig::default();
+    let fast = measure(&robot, base.clone(), seconds, "fast")?;
+    let off = measure(
+        &robot,
+        SimConfig {
+            self_collision: SelfCollision::Off,
+            ..base.clone()
+        },
+        seconds,
+        "fast, self-collision off",
+    )?;
+    let accurate = measure(
+        &robot,
+        base.clone().with_fidelity(Fidelity::Accurate),
+        seconds,
+        "accurate",
+    )?;
+    let mut curve = Vec::new();
+    for n in [1usize, 2, 4, 8, 16] {
+        for proj in [false, true] {
+            let cfg = SimConfig {
+                solver_iterations: n,
+                momentum_projection: proj,
+                ..base.clone()
+            };
+            curve.push(measure(
+                &robot,
+                cfg,
+                seconds,
+                &format!("N={n}{}", if proj { " +projection" } else { "" }),
+            )?);
+        }
+    }
+    let no_proj = curve
+        .iter()
+        .find(|m| m.substeps == 1 && !m.momentum_projection)
+        .map_or(f64::NAN, |m| m.angular_momentum_drift);
+    let report = Report {
+        machine: format!(
+            "{} cores available, one used",
+            std::thread::available_parallelism().map_or(1, |n| n.get())
+        ),
+        threads: 1,
+        steps_per_s: fast.steps_per_s,
+        us_per_step: fast.us_per_step,
+        max_attitude_error_deg: fast.max_attitude_error_deg,
+        steps_per_s_no_self_collision: off.steps_per_s,
+        us_per_step_no_self_collision: off.us_per_step,
+        accurate_steps_per_s: accurate.steps_per_s,
+        accurate_max_attitude_error_deg: accurate.max_attitude_error_deg,
+        momentum_drift_no_projection: no_proj,
+        curve,
+    };
+    if json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        println!(
+            "{:<28} {:>10} {:>9} {:>11} {:>10} {:>10}",
+            "configuration", "steps/s", "us/step", "error deg", "L drift", "contacts"
+        );
+        for m in [&fast, &off, &accurate]
+            .into_iter()
+            .chain(report.curve.iter())
+        {
+            println!(
+                "{:<28} {:>10.0} {:>9.1} {:>11.3} {:>10.2e} {:>10}",
+                m.label,
+                m.steps_per_s,
+                m.us_per_step,
+                m.max_attitude_error_deg,
+                m.angular_momentum_drift,
+                m.self_collision_steps
+            );
+        }
+    }
+    Ok(())
+}

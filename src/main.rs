@@ -1,0 +1,156 @@
+//! The astrodog command line: run, bench (and, with later issues, train, eval, serve).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{bail, Context, Result};
+use clap::{Parser, Subcommand};
+
+use astrodog_env::{
+    run_episode, Controller, Episode, RewardConfig, ScriptController, TrajectoryWriter, ZeroPolicy,
+};
+use astrodog_sim::{Fidelity, Robot, Scenario, Script, Sim};
+
+mod bench;
+
+/// astrodog: a quadruped that rights itself in mid-air on an asteroid.
+#[derive(Parser)]
+#[command(version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Simulate one scenario and write its trajectory (JSON).
+    Run {
+        /// Scenario file (TOML).
+        #[arg(long)]
+        scenario: PathBuf,
+        /// Policy file, or `zero` for the built-in zero-action policy (the default).
+        #[arg(long, conflicts_with = "script")]
+        policy: Option<String>,
+        /// Scripted joint targets (TOML).
+        #[arg(long)]
+        script: Option<PathBuf>,
+        /// Solver preset, overriding the scenario's: fast or accurate.
+        #[arg(long)]
+        fidelity: Option<String>,
+        /// Robot description.
+        #[arg(long, default_value = "urdf/a1.urdf")]
+        urdf: PathBuf,
+        /// Output trajectory file.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Measure simulation speed and accuracy on one thread.
+    Bench {
+        /// Print one JSON object instead of a table.
+        #[arg(long)]
+        json: bool,
+        /// Robot description.
+        #[arg(long, default_value = "urdf/a1.urdf")]
+        urdf: PathBuf,
+        /// Simulated seconds per measurement.
+        #[arg(long, default_value_t = 8.0)]
+        seconds: f64,
+    },
+}
+
+fn load_robot(path: &PathBuf) -> Result<Robot> {
+    if path == &PathBuf::from("urdf/a1.urdf") && !path.exists() {
+        // the default path outside the repository: the shipped robot
+        return Ok(Robot::a1());
+    }
+    Ok(Robot::from_file(path)?)
+}
+
+/// Checks a policy file. Trained policies arrive with the learning loop; until then a
+/// file is read and its safetensors header checked, and a clear error says what is missing.
+fn load_policy(spec: &str, robot: &Robot) -> Result<Box<dyn Controller>> {
+    if spec == "zero" {
+        return Ok(Box::new(ZeroPolicy::new(robot)));
+    }
+    let bytes = std::fs::read(spec).with_context(|| format!("cannot read policy {spec}"))?;
+    let header_ok = bytes.len() >= 8 && {
+        let n = u64::from_le_bytes(bytes[..8].try_into().expect("8 bytes")) as usize;
+        n <= bytes.len() - 8
+            && serde_json::from_slice::<serde_json::Value>(&bytes[8..8 + n]).is_ok()
+    };
+    if !header_ok {
+        bail!("corrupt policy {spec}: not a safetensors file");
+    }
+    bail!("policy {spec}: trained policies are not supported by this build yet (use --policy zero or --script)")
+}
+
+fn run(
+    scenario: PathBuf,
+    policy: Option<String>,
+    script: Option<PathBuf>,
+    fidelity: Option<String>,
+    urdf: PathBuf,
+    out: PathBuf,
+) -> Result<()> {
+    let robot = load_robot(&urdf)?;
+    let sc = Scenario::from_file(&scenario)?;
+    let fidelity = fidelity.as_deref().map(Fidelity::parse).transpose()?;
+    let init = sc.initial_state(&robot)?;
+    let mut controller: Box<dyn Controller> = match (&script, &policy) {
+        (Some(path), _) => Box::new(ScriptController::new(
+            Script::from_file(path)?,
+            init.joints,
+            path.display().to_string(),
+        )),
+        (None, Some(p)) => load_policy(p, &robot)?,
+        (None, None) => Box::new(ZeroPolicy::new(&robot)),
+    };
+    let sim = Sim::new(robot, sc.sim_config(fidelity), &init)?;
+    let mut writer = TrajectoryWriter::create(&out, &sim, &sc.name)?;
+    let mut episode = Episode::new(sim, sc);
+    let summary = run_episode(
+        &mut episode,
+        controller.as_mut(),
+        RewardConfig::default(),
+        &mut [&mut writer],
+    )?;
+    writer.finish(&summary)?;
+    eprintln!(
+        "{}: {} steps, final error roll {:.2} pitch {:.2} yaw {:.2} deg -> {}",
+        summary.scenario,
+        summary.steps,
+        summary.final_error_deg[0],
+        summary.final_error_deg[1],
+        summary.final_error_deg[2],
+        out.display()
+    );
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Run {
+            scenario,
+            policy,
+            script,
+            fidelity,
+            urdf,
+            out,
+        } => run(scenario, policy, script, fidelity, urdf, out),
+        Command::Bench {
+            json,
+            urdf,
+            seconds,
+        } => load_robot(&urdf).and_then(|r| bench::run(r, json, seconds)),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            // one line: the error and its causes
+            let msg: Vec<String> = e.chain().map(|c| c.to_string()).collect();
+            eprintln!("error: {}", msg.join(": "));
+            ExitCode::FAILURE
+        }
+    }
+}
