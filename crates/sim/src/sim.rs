@@ -627,56 +627,112 @@ impl Sim {
         self.check_finite()
     }
 
-    /// Joint speed limit, self-contact impulses, then the momentum the flight must keep.
+    /// Joint limits, self-contact impulses, the speed limit, then the momentum the
+    /// flight must keep.
     fn after_physics_step(&mut self) {
-        let project = self.cfg.momentum_projection;
         let points = if self.cfg.self_collision == SelfCollision::Off {
             Vec::new()
         } else {
             self.contact_points()
         };
         self.note_contacts(&points);
-        let resolve = self.cfg.self_collision == SelfCollision::Resolve && !points.is_empty();
-        // The speed clamp and the contact impulses are internal: whatever their numerics,
-        // they must leave the total momentum as it was before them.
-        let before = if !project && (resolve || self.speed_limited()) {
-            Some(Self::momentum_of(&self.link_states()))
-        } else {
-            None
+        // Limits, contact impulses and the speed clamp are internal: whatever their
+        // numerics, they must leave the total momentum as rapier's step left it.
+        let before =
+            (!self.cfg.momentum_projection).then(|| Self::momentum_of(&self.link_states()));
+        self.enforce_joint_limits();
+        if self.cfg.self_collision == SelfCollision::Resolve && !points.is_empty() {
+            self.resolve_contacts(&points);
+        }
+        self.clamp_joint_speeds();
+        let (p, l) = match before {
+            None => (self.p_target, self.l_target),
+            Some(m) => (m.linear, m.angular),
         };
+        let states = self.link_states();
+        self.set_root_velocity_for(&states, &p, &l);
+    }
+
+    /// The URDF's joint speed limit, which rapier does not enforce.
+    fn clamp_joint_speeds(&mut self) {
+        let limits: [f32; NUM_JOINTS] =
+            std::array::from_fn(|k| self.robot.limits[k].velocity as f32);
+        let dofs = self.joint_dof;
         let mut clamped = false;
-        {
-            let limits: [f32; NUM_JOINTS] =
-                std::array::from_fn(|k| self.robot.limits[k].velocity as f32);
-            let dofs = self.joint_dof;
-            let mut u = self.mb_mut().generalized_velocity_mut();
-            for k in 0..NUM_JOINTS {
-                let v = u[dofs[k]];
-                if v.abs() > limits[k] {
-                    u[dofs[k]] = v.clamp(-limits[k], limits[k]);
-                    clamped = true;
-                }
+        let mut u = self.mb_mut().generalized_velocity_mut();
+        for (d, lim) in dofs.iter().zip(limits) {
+            if u[*d].abs() > lim {
+                u[*d] = u[*d].clamp(-lim, lim);
+                clamped = true;
             }
         }
         if clamped {
             self.speed_clamps += 1;
         }
-        if resolve {
-            self.resolve_contacts(&points);
+    }
+
+    /// Hard joint position limits. rapier's limit constraints are soft and let a driven
+    /// joint overshoot by a few milliradians; a joint found past a limit is moved back
+    /// onto it and its outward speed removed, both along the multibody's inverse mass
+    /// matrix times the joint's unit vector (an internal displacement and impulse).
+    fn enforce_joint_limits(&mut self) {
+        let q = self.joint_positions();
+        let outside: Vec<(usize, f64)> = (0..NUM_JOINTS)
+            .filter_map(|k| {
+                let l = self.robot.limits[k];
+                if q[k] < l.lower {
+                    Some((k, l.lower))
+                } else if q[k] > l.upper {
+                    Some((k, l.upper))
+                } else {
+                    None
+                }
+            })
+            .collect();
+        if outside.is_empty() {
+            return;
         }
-        if project {
-            let states = self.link_states();
-            let (p, l) = (self.p_target, self.l_target);
-            self.set_root_velocity_for(&states, &p, &l);
-        } else if let Some(m) = before {
-            let states = self.link_states();
-            self.set_root_velocity_for(&states, &m.linear, &m.angular);
+        let dofs = self.joint_dof;
+        let mb = self
+            .multibody_joints
+            .get_mut(self.mb_handle)
+            .expect("multibody")
+            .0;
+        let ndofs = mb.ndofs();
+        let mut disp = nalgebra::DVector::<f64>::zeros(ndofs);
+        let mut u: nalgebra::DVector<f64> =
+            mb.generalized_velocity().map(|x| x as f64).into_owned();
+        let lu = mb.inv_augmented_mass();
+        for &(k, bound) in &outside {
+            let d = dofs[k];
+            let mut e = nalgebra::DVector::<f32>::zeros(ndofs);
+            e[d] = 1.0;
+            let Some(col) = lu.solve(&e) else { continue };
+            let col = col.map(|x| x as f64);
+            if col[d] <= 0.0 || !col[d].is_finite() {
+                continue;
+            }
+            let need = bound - (q[k] + disp[d]);
+            disp.axpy(need / col[d], &col, 1.0);
+            // outward speed: negative past the lower limit, positive past the upper
+            let outward = if bound > q[k] { -u[d] } else { u[d] };
+            if outward > 0.0 {
+                u.axpy(-u[d] / col[d], &col, 1.0);
+            }
         }
+        let mut out = mb.generalized_velocity_mut();
+        for i in 0..ndofs {
+            out[i] = u[i] as f32;
+        }
+        let disp: Vec<f32> = disp.iter().map(|x| *x as f32).collect();
+        mb.apply_displacements(&disp);
+        mb.forward_kinematics(&self.bodies, false);
+        mb.update_rigid_bodies(&mut self.bodies, true);
     }
 
     /// Contact points between links as they stand now: every point of rapier's contact
     /// manifolds (found at the start of the physics step, up to the prediction distance
-    /// apart) carried with its two links to their current poses. Returns
+    /// apart) carried with its two links to their current poses.
     fn contact_points(&self) -> Vec<ContactPoint> {
         let mb = self.mb();
         let link_frame = |li: usize| -> (Vector3<f64>, UnitQuaternion<f64>) {
@@ -834,11 +890,6 @@ impl Sim {
         for d in 0..ndofs {
             out[d] = u[d] as f32;
         }
-    }
-
-    fn speed_limited(&self) -> bool {
-        let u = self.mb().generalized_velocity();
-        (0..NUM_JOINTS).any(|k| (u[self.joint_dof[k]] as f64).abs() > self.robot.limits[k].velocity)
     }
 
     fn check_finite(&self) -> Result<()> {
