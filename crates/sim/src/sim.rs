@@ -99,6 +99,8 @@ pub struct Sim {
     /// Momentum the flight must keep: linear (changing only by M g dt) and angular.
     p_target: Vector3<f64>,
     l_target: Vector3<f64>,
+    /// Where the centre of mass must be: it moves ballistically in free fall.
+    c_target: Vector3<f64>,
     targets: [f64; NUM_JOINTS],
     t: f64,
     steps: u64,
@@ -241,6 +243,8 @@ impl Sim {
             let (mb, _) = multibody_joints
                 .get_mut(mb_handle)
                 .expect("handle just created");
+            // settles the root type (free or mounted) and with it the dof layout
+            mb.forward_kinematics(&bodies, true);
             for h in &body_of_link {
                 let id = mb
                     .links()
@@ -342,6 +346,7 @@ impl Sim {
             total_mass,
             p_target: Vector3::zeros(),
             l_target: Vector3::zeros(),
+            c_target: Vector3::zeros(),
             targets: init.joints,
             t: 0.0,
             steps: 0,
@@ -362,6 +367,7 @@ impl Sim {
         let m = sim.momentum();
         sim.p_target = m.linear;
         sim.l_target = m.angular;
+        sim.c_target = m.com;
         Ok(sim)
     }
 
@@ -517,7 +523,13 @@ impl Sim {
     /// Changes only the root's generalized velocities so that the total momentum
     /// becomes `(p, l)` (in planar mode: its in-plane part, Px, Pz and Ly). Every root
     /// change is a rigid motion of the whole robot, so joint motion is untouched.
-    fn set_root_velocity_for(&mut self, states: &[LinkState], p: &Vector3<f64>, l: &Vector3<f64>) {
+    /// Returns the change made to the root's generalized velocities.
+    fn set_root_velocity_for(
+        &mut self,
+        states: &[LinkState],
+        p: &Vector3<f64>,
+        l: &Vector3<f64>,
+    ) -> Vec<f64> {
         let now = Self::momentum_of(states);
         let com = now.com;
         let n = self.root_dofs;
@@ -550,7 +562,7 @@ impl Sim {
         let du: Vec<f64> = if n == 6 {
             match a.lu().solve(&err) {
                 Some(x) => x.iter().copied().collect(),
-                None => return,
+                None => return vec![0.0; n],
             }
         } else {
             // planar: rows Px, Pz, Ly against the root's (x, z, pitch) columns
@@ -559,17 +571,18 @@ impl Sim {
             let e3 = Vector3::new(err[0], err[2], err[4]);
             match a3.lu().solve(&e3) {
                 Some(x) => x.iter().copied().collect(),
-                None => return,
+                None => return vec![0.0; n],
             }
         };
         let mut u = self.mb_mut().generalized_velocity_mut();
         for (d, x) in du.iter().enumerate() {
             u[d] += *x as f32;
         }
+        du
     }
 
-    /// Sets the PD targets (rad), canonical order; they are clamped to the joint ranges.
-    /// A non-finite target is refused.
+    /// Sets the PD targets (rad), canonical order. A target beyond a joint's range
+    /// drives the joint against its limit, which holds. A non-finite target is refused.
     pub fn set_targets(&mut self, targets: &[f64; NUM_JOINTS]) -> Result<()> {
         if let Some(k) = targets.iter().position(|t| !t.is_finite()) {
             return Err(SimError::Config(format!(
@@ -578,9 +591,7 @@ impl Sim {
                 targets[k]
             )));
         }
-        for ((out, t), l) in self.targets.iter_mut().zip(targets).zip(&self.robot.limits) {
-            *out = t.clamp(l.lower, l.upper);
-        }
+        self.targets = *targets;
         let (kp, kd) = (self.cfg.kp as f32, self.cfg.kd as f32);
         let targets = self.targets;
         let joint_link = self.joint_link;
@@ -618,7 +629,9 @@ impl Sim {
                 &(),
                 &(),
             );
+            let p_before = self.p_target;
             self.p_target += g * (self.total_mass * dt);
+            self.c_target += (p_before + self.p_target) * (0.5 * dt / self.total_mass);
             self.after_physics_step();
         }
         self.t += 1.0 / self.cfg.control_hz;
@@ -645,12 +658,56 @@ impl Sim {
             self.resolve_contacts(&points);
         }
         self.clamp_joint_speeds();
-        let (p, l) = match before {
-            None => (self.p_target, self.l_target),
-            Some(m) => (m.linear, m.angular),
-        };
         let states = self.link_states();
-        self.set_root_velocity_for(&states, &p, &l);
+        match before {
+            Some(m) => {
+                self.set_root_velocity_for(&states, &m.linear, &m.angular);
+            }
+            None => {
+                let (p, l) = (self.p_target, self.l_target);
+                let du = self.set_root_velocity_for(&states, &p, &l);
+                self.correct_root_pose(&states, &du);
+                // the turned pose holds the same velocities; restore momentum once more
+                let states = self.link_states();
+                self.set_root_velocity_for(&states, &p, &l);
+            }
+        }
+    }
+
+    /// rapier moved the root with the velocity its step leaked momentum into: turn it
+    /// as the restored velocity would have (`dt` times the rotational correction), and
+    /// put the centre of mass where free fall has it. Joint angles are unchanged.
+    fn correct_root_pose(&mut self, states: &[LinkState], du: &[f64]) {
+        let dt = self.cfg.physics_dt();
+        let (com, _) = Self::com_of(states);
+        let origin = self.link_pose(0).0;
+        let (rot, lin_dofs): (Vector3<f64>, &[usize]) = if self.root_dofs == 6 {
+            (Vector3::new(du[3], du[4], du[5]) * dt, &[0, 1, 2])
+        } else {
+            (Vector3::new(0.0, du[2], 0.0) * dt, &[0, 2])
+        };
+        // the COM after turning the whole robot about the root origin
+        let turned = origin + UnitQuaternion::from_scaled_axis(rot) * (com - origin);
+        let shift = self.c_target - turned;
+        let mb = self
+            .multibody_joints
+            .get_mut(self.mb_handle)
+            .expect("multibody")
+            .0;
+        let mut disp = vec![0.0f32; mb.ndofs()];
+        for (d, axis) in lin_dofs.iter().enumerate() {
+            disp[d] = shift[*axis] as f32;
+        }
+        if self.root_dofs == 6 {
+            for k in 0..3 {
+                disp[3 + k] = rot[k] as f32;
+            }
+        } else {
+            disp[2] = rot.y as f32;
+        }
+        mb.apply_displacements(&disp);
+        mb.forward_kinematics(&self.bodies, false);
+        mb.update_rigid_bodies(&mut self.bodies, true);
     }
 
     /// The URDF's joint speed limit, which rapier does not enforce.
@@ -676,22 +733,37 @@ impl Sim {
     /// onto it and its outward speed removed, both along the multibody's inverse mass
     /// matrix times the joint's unit vector (an internal displacement and impulse).
     fn enforce_joint_limits(&mut self) {
-        let q = self.joint_positions();
-        let outside: Vec<(usize, f64)> = (0..NUM_JOINTS)
-            .filter_map(|k| {
+        // f32 coordinates: a joint on its limit may read a few ulps past it
+        const TOLERANCE: f64 = 1e-6;
+        // corrections move the other joints too: a joint once put on its bound stays
+        // in the set held there while a later pass adds the new violations
+        let mut active: Vec<(usize, f64)> = Vec::new();
+        for _ in 0..NUM_JOINTS {
+            let q = self.joint_positions();
+            let before = active.len();
+            for k in 0..NUM_JOINTS {
                 let l = self.robot.limits[k];
-                if q[k] < l.lower {
-                    Some((k, l.lower))
-                } else if q[k] > l.upper {
-                    Some((k, l.upper))
+                let bound = if q[k] < l.lower - TOLERANCE {
+                    l.lower
+                } else if q[k] > l.upper + TOLERANCE {
+                    l.upper
                 } else {
-                    None
+                    continue;
+                };
+                if !active.iter().any(|(j, _)| *j == k) {
+                    active.push((k, bound));
                 }
-            })
-            .collect();
-        if outside.is_empty() {
-            return;
+            }
+            if active.len() == before {
+                return;
+            }
+            self.push_back_onto_limits(&q, &active);
         }
+    }
+
+    /// Moves the joints in `outside` exactly onto their bounds and removes their outward
+    /// speed, solving for all of them at once.
+    fn push_back_onto_limits(&mut self, q: &[f64; NUM_JOINTS], outside: &[(usize, f64)]) {
         let dofs = self.joint_dof;
         let mb = self
             .multibody_joints
@@ -699,25 +771,45 @@ impl Sim {
             .expect("multibody")
             .0;
         let ndofs = mb.ndofs();
+        let lu = mb.inv_augmented_mass();
+        let cols: Vec<nalgebra::DVector<f64>> = outside
+            .iter()
+            .filter_map(|&(k, _)| {
+                let mut e = nalgebra::DVector::<f32>::zeros(ndofs);
+                e[dofs[k]] = 1.0;
+                lu.solve(&e).map(|c| c.map(|x| x as f64))
+            })
+            .collect();
+        if cols.len() != outside.len() {
+            return;
+        }
+        let n = outside.len();
+        // W[i][j]: how joint i moves per unit generalized impulse on joint j
+        let w = nalgebra::DMatrix::from_fn(n, n, |i, j| cols[j][dofs[outside[i].0]]);
+        let w_lu = w.clone().lu();
+        let need = nalgebra::DVector::from_fn(n, |i, _| outside[i].1 - q[outside[i].0]);
+        let Some(mu) = w_lu.solve(&need) else { return };
         let mut disp = nalgebra::DVector::<f64>::zeros(ndofs);
+        for (c, m) in cols.iter().zip(mu.iter()) {
+            disp.axpy(*m, c, 1.0);
+        }
+        // outward speeds (towards the violated side) are stopped
         let mut u: nalgebra::DVector<f64> =
             mb.generalized_velocity().map(|x| x as f64).into_owned();
-        let lu = mb.inv_augmented_mass();
-        for &(k, bound) in &outside {
-            let d = dofs[k];
-            let mut e = nalgebra::DVector::<f32>::zeros(ndofs);
-            e[d] = 1.0;
-            let Some(col) = lu.solve(&e) else { continue };
-            let col = col.map(|x| x as f64);
-            if col[d] <= 0.0 || !col[d].is_finite() {
-                continue;
-            }
-            let need = bound - (q[k] + disp[d]);
-            disp.axpy(need / col[d], &col, 1.0);
-            // outward speed: negative past the lower limit, positive past the upper
-            let outward = if bound > q[k] { -u[d] } else { u[d] };
-            if outward > 0.0 {
-                u.axpy(-u[d] / col[d], &col, 1.0);
+        let moving_out: Vec<usize> = (0..n)
+            .filter(|&i| {
+                let (k, bound) = outside[i];
+                (u[dofs[k]] > 0.0) == (bound > self.robot.limits[k].lower)
+            })
+            .collect();
+        if !moving_out.is_empty() {
+            let m = moving_out.len();
+            let wo = nalgebra::DMatrix::from_fn(m, m, |i, j| w[(moving_out[i], moving_out[j])]);
+            let rhs = nalgebra::DVector::from_fn(m, |i, _| -u[dofs[outside[moving_out[i]].0]]);
+            if let Some(lambda) = wo.lu().solve(&rhs) {
+                for (i, l) in moving_out.iter().zip(lambda.iter()) {
+                    u.axpy(*l, &cols[*i], 1.0);
+                }
             }
         }
         let mut out = mb.generalized_velocity_mut();
