@@ -741,11 +741,10 @@ impl Sim {
         for _ in 0..NUM_JOINTS {
             let q = self.joint_positions();
             let before = active.len();
-            for k in 0..NUM_JOINTS {
-                let l = self.robot.limits[k];
-                let bound = if q[k] < l.lower - TOLERANCE {
+            for (k, (qk, l)) in q.iter().zip(&self.robot.limits).enumerate() {
+                let bound = if *qk < l.lower - TOLERANCE {
                     l.lower
-                } else if q[k] > l.upper + TOLERANCE {
+                } else if *qk > l.upper + TOLERANCE {
                     l.upper
                 } else {
                     continue;
