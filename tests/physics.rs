@@ -116,7 +116,7 @@ fn attitude_agrees_with_the_zero_momentum_reference_computed_without_rapier() {
         .map(|f| f.euler_deg.iter().map(|x| x.abs()).fold(0.0, f64::max))
         .fold(0.0, f64::max);
     assert!(turned > 20.0, "the motion turns the trunk ({turned} deg)");
-    assert!(max(&e4) < 1.0, "fast: {} deg from the reference", max(&e4));
+    assert!(max(&e4) < 0.05, "fast: {} deg from the reference", max(&e4));
 
     let accurate = run(
         &robot,

@@ -58,6 +58,14 @@ struct ContactPoint {
     normal: Vector3<f64>,
 }
 
+/// The state at the start of a physics step that the root-pose correction needs.
+struct Snapshot {
+    centroidal: nalgebra::DMatrix<f64>,
+    q: [f64; NUM_JOINTS],
+    rotation: UnitQuaternion<f64>,
+    planar_angle: Option<f64>,
+}
+
 /// Per-link data the momentum computations need, in f64.
 struct LinkState {
     mass: f64,
@@ -614,6 +622,7 @@ impl Sim {
         let dt = self.cfg.physics_dt();
         let g = Vector3::from(self.cfg.gravity);
         for _ in 0..self.cfg.physics_steps {
+            let start = self.cfg.momentum_projection.then(|| self.snapshot());
             self.pipeline.step(
                 self.gravity,
                 &self.params,
@@ -632,7 +641,7 @@ impl Sim {
             let p_before = self.p_target;
             self.p_target += g * (self.total_mass * dt);
             self.c_target += (p_before + self.p_target) * (0.5 * dt / self.total_mass);
-            self.after_physics_step();
+            self.after_physics_step(start.as_ref(), &p_before);
         }
         self.t += 1.0 / self.cfg.control_hz;
         self.steps += 1;
@@ -642,7 +651,7 @@ impl Sim {
 
     /// Joint limits, self-contact impulses, the speed limit, then the momentum the
     /// flight must keep.
-    fn after_physics_step(&mut self) {
+    fn after_physics_step(&mut self, start: Option<&Snapshot>, p_start: &Vector3<f64>) {
         let points = if self.cfg.self_collision == SelfCollision::Off {
             Vec::new()
         } else {
@@ -665,46 +674,141 @@ impl Sim {
             }
             None => {
                 let (p, l) = (self.p_target, self.l_target);
-                let du = self.set_root_velocity_for(&states, &p, &l);
-                self.correct_root_pose(&states, &du);
-                // the turned pose holds the same velocities; restore momentum once more
-                let states = self.link_states();
                 self.set_root_velocity_for(&states, &p, &l);
+                if let Some(start) = start {
+                    self.correct_root_pose(&states, start, p_start);
+                    // the moved pose holds the same velocities; restore momentum once more
+                    let states = self.link_states();
+                    self.set_root_velocity_for(&states, &p, &l);
+                }
             }
         }
     }
 
-    /// rapier moved the root with the velocity its step leaked momentum into: turn it
-    /// as the restored velocity would have (`dt` times the rotational correction), and
-    /// put the centre of mass where free fall has it. Joint angles are unchanged.
-    fn correct_root_pose(&mut self, states: &[LinkState], du: &[f64]) {
-        let dt = self.cfg.physics_dt();
+    /// The planar platform's pitch coordinate (rad).
+    fn planar_angle(&self) -> f64 {
+        // the mounting joint's one free rotation is about y: coordinate 3 + 1
+        self.mb()
+            .link(self.link_ids[0])
+            .expect("root")
+            .joint()
+            .coords()[4] as f64
+    }
+
+    /// What the root-pose correction needs from the start of a physics step.
+    fn snapshot(&self) -> Snapshot {
+        let states = self.link_states();
+        let rotation = self.link_pose(0).1;
+        Snapshot {
+            centroidal: self.centroidal_matrix(&states),
+            q: self.joint_positions(),
+            rotation,
+            planar_angle: (self.root_dofs == 3).then(|| self.planar_angle()),
+        }
+    }
+
+    /// The centroidal momentum matrix: `(P, L) = A u` for generalized velocities `u`.
+    fn centroidal_matrix(&self, states: &[LinkState]) -> nalgebra::DMatrix<f64> {
+        let mb = self.mb();
+        let n = mb.ndofs();
         let (com, _) = Self::com_of(states);
-        let origin = self.link_pose(0).0;
-        let (rot, lin_dofs): (Vector3<f64>, &[usize]) = if self.root_dofs == 6 {
-            (Vector3::new(du[3], du[4], du[5]) * dt, &[0, 1, 2])
+        let mut a = nalgebra::DMatrix::<f64>::zeros(6, n);
+        for (s, &id) in states.iter().zip(&self.link_ids) {
+            let j = mb.body_jacobian(id);
+            let r = s.com - com;
+            for d in 0..n {
+                let v = Vector3::new(j[(0, d)] as f64, j[(1, d)] as f64, j[(2, d)] as f64) * s.mass;
+                let w = Vector3::new(j[(3, d)] as f64, j[(4, d)] as f64, j[(5, d)] as f64);
+                let ang = s.inertia * w + r.cross(&v);
+                for k in 0..3 {
+                    a[(k, d)] += v[k];
+                    a[(3 + k, d)] += ang[k];
+                }
+            }
+        }
+        a
+    }
+
+    /// The root velocity (its generalized entries) that gives momentum `(p, l)` at the
+    /// configuration of centroidal matrix `a` while the joints move at `qd`.
+    fn root_velocity_at(
+        &self,
+        a: &nalgebra::DMatrix<f64>,
+        qd: &[f64; NUM_JOINTS],
+        p: &Vector3<f64>,
+        l: &Vector3<f64>,
+    ) -> Option<Vec<f64>> {
+        let mut h = Vector6::new(p.x, p.y, p.z, l.x, l.y, l.z);
+        for (k, v) in qd.iter().enumerate() {
+            let d = self.joint_dof[k];
+            for r in 0..6 {
+                h[r] -= a[(r, d)] * v;
+            }
+        }
+        if self.root_dofs == 6 {
+            let m = Matrix6::from_fn(|r, c| a[(r, c)]);
+            m.lu().solve(&h).map(|x| x.iter().copied().collect())
         } else {
-            (Vector3::new(0.0, du[2], 0.0) * dt, &[0, 2])
+            let rows = [0usize, 2, 4];
+            let m = Matrix3::from_fn(|r, c| a[(rows[r], c)]);
+            m.lu()
+                .solve(&Vector3::new(h[0], h[2], h[4]))
+                .map(|x| x.iter().copied().collect())
+        }
+    }
+
+    /// Second-order root pose. rapier turns the root with the velocity at the end of its
+    /// step (first order, and leaking momentum); the joints moved along the chord from
+    /// their start to their end angles at the mean speed `qd`. The root's rotation over
+    /// the step is taken instead as `dt` times the mean of the zero-momentum root rates
+    /// at the two ends of that chord (trapezoid rule), and the centre of mass is put
+    /// where free fall has it. Joint angles are unchanged.
+    fn correct_root_pose(
+        &mut self,
+        states: &[LinkState],
+        start: &Snapshot,
+        p_start: &Vector3<f64>,
+    ) {
+        let dt = self.cfg.physics_dt();
+        let q = self.joint_positions();
+        let qd: [f64; NUM_JOINTS] = std::array::from_fn(|k| (q[k] - start.q[k]) / dt);
+        let a_end = self.centroidal_matrix(states);
+        let (Some(u0), Some(u1)) = (
+            self.root_velocity_at(&start.centroidal, &qd, p_start, &self.l_target),
+            self.root_velocity_at(&a_end, &qd, &self.p_target, &self.l_target),
+        ) else {
+            return;
         };
-        // the COM after turning the whole robot about the root origin
-        let turned = origin + UnitQuaternion::from_scaled_axis(rot) * (com - origin);
-        let shift = self.c_target - turned;
+        let (origin, rotation) = self.link_pose(0);
+        let (com, _) = Self::com_of(states);
+        let mut disp = vec![0.0f32; self.mb().ndofs()];
+        let turn: UnitQuaternion<f64>;
+        if self.root_dofs == 6 {
+            let w = (Vector3::new(u0[3], u0[4], u0[5]) + Vector3::new(u1[3], u1[4], u1[5])) * 0.5;
+            let target = UnitQuaternion::from_scaled_axis(w * dt) * start.rotation;
+            turn = target * rotation.inverse();
+            let delta = turn.scaled_axis();
+            let com_turned = origin + turn * (com - origin);
+            let shift = self.c_target - com_turned;
+            for k in 0..3 {
+                disp[k] = shift[k] as f32;
+                disp[3 + k] = delta[k] as f32;
+            }
+        } else {
+            let angle_now = self.planar_angle();
+            let target = start.planar_angle.unwrap_or(angle_now) + 0.5 * (u0[2] + u1[2]) * dt;
+            turn = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), target - angle_now);
+            let com_turned = origin + turn * (com - origin);
+            let shift = self.c_target - com_turned;
+            disp[0] = shift.x as f32;
+            disp[1] = shift.z as f32;
+            disp[2] = (target - angle_now) as f32;
+        }
         let mb = self
             .multibody_joints
             .get_mut(self.mb_handle)
             .expect("multibody")
             .0;
-        let mut disp = vec![0.0f32; mb.ndofs()];
-        for (d, axis) in lin_dofs.iter().enumerate() {
-            disp[d] = shift[*axis] as f32;
-        }
-        if self.root_dofs == 6 {
-            for k in 0..3 {
-                disp[3 + k] = rot[k] as f32;
-            }
-        } else {
-            disp[2] = rot.y as f32;
-        }
         mb.apply_displacements(&disp);
         mb.forward_kinematics(&self.bodies, false);
         mb.update_rigid_bodies(&mut self.bodies, true);
