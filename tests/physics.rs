@@ -363,3 +363,30 @@ fn forward_kinematics_of_the_urdf_matches_rapier_link_poses() {
         }
     }
 }
+
+#[test]
+fn a_tumbling_start_keeps_its_angular_momentum_and_matches_the_reference() {
+    let robot = robot();
+    let mut sc = scenario("zero_g");
+    sc.initial.attitude_deg = [20.0, -35.0, 60.0];
+    sc.initial.body_rate_dps = [15.0, -30.0, 10.0];
+    let frames = run(&robot, &sc, Some(&script("vigorous")), sc.sim_config(None));
+    let l0 = v(frames[0].angular_momentum);
+    assert!(l0.norm() > 0.05, "the start tumbles (|L| = {})", l0.norm());
+    for f in &frames {
+        assert!(
+            (v(f.angular_momentum) - l0).norm() < 1e-6 * l0.norm().max(1.0),
+            "L drifted at t {}",
+            f.t
+        );
+    }
+    // the initial rate is the trunk's, in body axes
+    let [w, x, y, z] = frames[0].quat_wxyz;
+    let q0 = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
+    let body_rate = q0.inverse() * v(frames[0].base_angvel);
+    let want = v([15f64.to_radians(), -30f64.to_radians(), 10f64.to_radians()]);
+    assert!((body_rate - want).norm() < 1e-5, "{body_rate} vs {want}");
+    let (_, e) = reference::attitude_errors(&robot, &frames, 4);
+    let worst = e.iter().copied().fold(0.0, f64::max);
+    assert!(worst < 0.05, "{worst} deg from the reference");
+}

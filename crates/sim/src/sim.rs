@@ -246,6 +246,11 @@ impl Sim {
                 })?;
             root_dofs = 3;
         }
+        // rapier computes mass properties (the URDF's, added to the bodies) only in its
+        // first step; the Jacobians and the initial momentum need them now
+        for (_, rb) in bodies.iter_mut() {
+            rb.recompute_mass_properties_from_colliders(&colliders);
+        }
         let mut link_ids = Vec::with_capacity(robot.links.len());
         {
             let (mb, _) = multibody_joints
