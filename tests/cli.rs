@@ -34,9 +34,16 @@ fn fails_with(args: &[&str], needle: &str) {
     assert!(!out.status.success(), "{args:?} succeeded");
     assert_ne!(out.status.code(), Some(101), "{args:?} panicked: {err}");
     assert!(!err.contains("panicked"), "{args:?} panicked: {err}");
-    assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: not one line: {err}");
+    assert_eq!(
+        err.trim_end().lines().count(),
+        1,
+        "{args:?}: not one line: {err}"
+    );
     assert!(err.starts_with("error: "), "{args:?}: {err}");
-    assert!(err.to_lowercase().contains(&needle.to_lowercase()), "{args:?}: {err:?} does not mention {needle:?}");
+    assert!(
+        err.to_lowercase().contains(&needle.to_lowercase()),
+        "{args:?}: {err:?} does not mention {needle:?}"
+    );
 }
 
 #[test]
@@ -52,35 +59,71 @@ fn run_writes_the_trajectory_contract() {
         out.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
     assert_eq!(v["format"], "astrodog-trajectory/1");
     assert_eq!(v["control_hz"], 240.0);
-    let names: Vec<&str> = v["joint_names"].as_array().unwrap().iter().map(|n| n.as_str().unwrap()).collect();
+    let names: Vec<&str> = v["joint_names"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| n.as_str().unwrap())
+        .collect();
     assert_eq!(names, astrodog_sim::JOINT_NAMES.to_vec());
     let frames = v["frames"].as_array().unwrap();
-    assert_eq!(frames.len(), 8 * 240 + 1, "one frame per control step, the first at t = 0");
+    assert_eq!(
+        frames.len(),
+        8 * 240 + 1,
+        "one frame per control step, the first at t = 0"
+    );
     assert_eq!(frames[0]["t"], 0.0);
     for (i, f) in frames.iter().enumerate().step_by(101) {
         assert!((f["t"].as_f64().unwrap() - i as f64 / 240.0).abs() < 1e-9);
-        for (key, len) in [("base_pos", 3), ("quat_wxyz", 4), ("euler_deg", 3), ("q", 12), ("qd", 12), ("tau", 12)] {
+        for (key, len) in [
+            ("base_pos", 3),
+            ("quat_wxyz", 4),
+            ("euler_deg", 3),
+            ("q", 12),
+            ("qd", 12),
+            ("tau", 12),
+        ] {
             assert_eq!(f[key].as_array().map(|a| a.len()), Some(len), "{key}");
         }
         assert!(f["self_collisions"].is_array());
         assert!(f["reward"]["total"].is_number());
-        let q = f["quat_wxyz"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap().powi(2)).sum::<f64>();
+        let q = f["quat_wxyz"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap().powi(2))
+            .sum::<f64>();
         assert!((q - 1.0).abs() < 1e-6, "unit quaternion");
     }
     let last = frames.last().unwrap();
-    assert!(last["euler_deg"][1].as_f64().unwrap() < -20.0, "the script pitches the trunk");
+    assert!(
+        last["euler_deg"][1].as_f64().unwrap() < -20.0,
+        "the script pitches the trunk"
+    );
     assert!(v["summary"]["final_error_deg"].is_array());
 }
 
 #[test]
 fn run_defaults_to_the_zero_policy_and_accepts_fidelity() {
     let out = tmp("zero.json");
-    let o = astrodog(&["run", "--scenario", "tests/scenarios/roll.toml", "--policy", "zero", "--fidelity", "accurate", "--out", out.to_str().unwrap()]);
+    let o = astrodog(&[
+        "run",
+        "--scenario",
+        "tests/scenarios/roll.toml",
+        "--policy",
+        "zero",
+        "--fidelity",
+        "accurate",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
     let last = v["frames"].as_array().unwrap().last().unwrap().clone();
     // the zero policy holds the nominal pose: no motion, no rotation
     assert!((last["euler_deg"][0].as_f64().unwrap() - 90.0).abs() < 0.01);
@@ -105,14 +148,43 @@ fn bad_robot_files_fail_cleanly() {
     let sc = "tests/scenarios/pitch.toml";
     let out = tmp("x.json");
     let out = out.to_str().unwrap();
-    fails_with(&["run", "--scenario", sc, "--urdf", "/nonexistent/robot.urdf", "--out", out], "cannot read");
+    fails_with(
+        &[
+            "run",
+            "--scenario",
+            sc,
+            "--urdf",
+            "/nonexistent/robot.urdf",
+            "--out",
+            out,
+        ],
+        "cannot read",
+    );
     let bad = write("bad.urdf", "<robot name='a1'><link name='trunk'>");
-    fails_with(&["run", "--scenario", sc, "--urdf", &bad, "--out", out], "malformed URDF");
+    fails_with(
+        &["run", "--scenario", sc, "--urdf", &bad, "--out", out],
+        "malformed URDF",
+    );
     let a1 = std::fs::read_to_string(repo("urdf/a1.urdf")).unwrap();
-    let eleven = write("eleven.urdf", &a1.replace("\"RR_calf_joint\" type=\"revolute\"", "\"RR_calf_joint\" type=\"fixed\""));
-    fails_with(&["run", "--scenario", sc, "--urdf", &eleven, "--out", out], "12 revolute joints");
-    let renamed = write("renamed.urdf", &a1.replace("FL_hip_joint", "front_left_hip"));
-    fails_with(&["run", "--scenario", sc, "--urdf", &renamed, "--out", out], "FL_hip_joint");
+    let eleven = write(
+        "eleven.urdf",
+        &a1.replace(
+            "\"RR_calf_joint\" type=\"revolute\"",
+            "\"RR_calf_joint\" type=\"fixed\"",
+        ),
+    );
+    fails_with(
+        &["run", "--scenario", sc, "--urdf", &eleven, "--out", out],
+        "12 revolute joints",
+    );
+    let renamed = write(
+        "renamed.urdf",
+        &a1.replace("FL_hip_joint", "front_left_hip"),
+    );
+    fails_with(
+        &["run", "--scenario", sc, "--urdf", &renamed, "--out", out],
+        "FL_hip_joint",
+    );
 }
 
 #[test]
@@ -121,21 +193,70 @@ fn bad_scenarios_fail_cleanly() {
     let out = out.to_str().unwrap();
     let base = std::fs::read_to_string(repo("tests/scenarios/pitch.toml")).unwrap();
     let cases = [
-        ("types", base.replace("duration_s = 8.0", "duration_s = \"eight\""), "duration_s"),
-        ("unknown", base.replace("planar = false", "planar = false\nwind = 3"), "unknown field"),
-        ("range", base.replace("attitude_deg = [0.0, 140.0, 0.0]", "attitude_deg = [0.0, 240.0, 0.0]"), "within [-180, 180]"),
-        ("nan", base.replace("duration_s = 8.0", "duration_s = nan"), "duration_s"),
-        ("nan gravity", base.replace("[0.0, 0.0, -0.05]", "[0.0, nan, -0.05]"), "gravity"),
-        ("joint", base.replace("[target]", "joints = { FL_knee = 0.1 }\n\n[target]"), "unknown joint"),
-        ("joint range", base.replace("[target]", "joints = { FL_calf_joint = 0.5 }\n\n[target]"), "outside its range"),
-        ("rate", base.replace("control_hz = 240.0", "control_hz = -1.0"), "control_hz"),
+        (
+            "types",
+            base.replace("duration_s = 8.0", "duration_s = \"eight\""),
+            "duration_s",
+        ),
+        (
+            "unknown",
+            base.replace("planar = false", "planar = false\nwind = 3"),
+            "unknown field",
+        ),
+        (
+            "range",
+            base.replace(
+                "attitude_deg = [0.0, 140.0, 0.0]",
+                "attitude_deg = [0.0, 240.0, 0.0]",
+            ),
+            "within [-180, 180]",
+        ),
+        (
+            "nan",
+            base.replace("duration_s = 8.0", "duration_s = nan"),
+            "duration_s",
+        ),
+        (
+            "nan gravity",
+            base.replace("[0.0, 0.0, -0.05]", "[0.0, nan, -0.05]"),
+            "gravity",
+        ),
+        (
+            "joint",
+            base.replace("[target]", "joints = { FL_knee = 0.1 }\n\n[target]"),
+            "unknown joint",
+        ),
+        (
+            "joint range",
+            base.replace("[target]", "joints = { FL_calf_joint = 0.5 }\n\n[target]"),
+            "outside its range",
+        ),
+        (
+            "rate",
+            base.replace("control_hz = 240.0", "control_hz = -1.0"),
+            "control_hz",
+        ),
     ];
     for (name, text, needle) in cases {
         let p = write(&format!("{}.toml", name.replace(' ', "_")), &text);
         fails_with(&["run", "--scenario", &p, "--out", out], needle);
     }
-    fails_with(&["run", "--scenario", "/nonexistent.toml", "--out", out], "cannot read");
-    fails_with(&["run", "--scenario", "tests/scenarios/pitch.toml", "--fidelity", "ultra", "--out", out], "fidelity");
+    fails_with(
+        &["run", "--scenario", "/nonexistent.toml", "--out", out],
+        "cannot read",
+    );
+    fails_with(
+        &[
+            "run",
+            "--scenario",
+            "tests/scenarios/pitch.toml",
+            "--fidelity",
+            "ultra",
+            "--out",
+            out,
+        ],
+        "fidelity",
+    );
 }
 
 #[test]
@@ -143,22 +264,68 @@ fn bad_scripts_and_policies_fail_cleanly() {
     let out = tmp("x.json");
     let out = out.to_str().unwrap();
     let sc = "tests/scenarios/pitch.toml";
-    let unknown = write("unknown.toml", "[[joint]]\nname = \"FL_elbow\"\noffset = 0.0\n");
-    fails_with(&["run", "--scenario", sc, "--script", &unknown, "--out", out], "unknown joint");
-    let nan = write("nan_script.toml", "[[joint]]\nname = \"FL_hip_joint\"\noffset = nan\n");
-    fails_with(&["run", "--scenario", sc, "--script", &nan, "--out", out], "finite");
-    fails_with(&["run", "--scenario", sc, "--policy", "/nonexistent/policy.safetensors", "--out", out], "cannot read policy");
+    let unknown = write(
+        "unknown.toml",
+        "[[joint]]\nname = \"FL_elbow\"\noffset = 0.0\n",
+    );
+    fails_with(
+        &["run", "--scenario", sc, "--script", &unknown, "--out", out],
+        "unknown joint",
+    );
+    let nan = write(
+        "nan_script.toml",
+        "[[joint]]\nname = \"FL_hip_joint\"\noffset = nan\n",
+    );
+    fails_with(
+        &["run", "--scenario", sc, "--script", &nan, "--out", out],
+        "finite",
+    );
+    fails_with(
+        &[
+            "run",
+            "--scenario",
+            sc,
+            "--policy",
+            "/nonexistent/policy.safetensors",
+            "--out",
+            out,
+        ],
+        "cannot read policy",
+    );
     let corrupt = write("corrupt.safetensors", "this is not a policy");
-    fails_with(&["run", "--scenario", sc, "--policy", &corrupt, "--out", out], "corrupt policy");
-    fails_with(&["run", "--scenario", sc, "--out", "/nonexistent/dir/out.json"], "cannot write");
+    fails_with(
+        &["run", "--scenario", sc, "--policy", &corrupt, "--out", out],
+        "corrupt policy",
+    );
+    fails_with(
+        &[
+            "run",
+            "--scenario",
+            sc,
+            "--out",
+            "/nonexistent/dir/out.json",
+        ],
+        "cannot write",
+    );
 }
 
 #[test]
 fn a_failed_run_leaves_no_partial_file() {
     let out = tmp("partial.json");
     let _ = std::fs::remove_file(&out);
-    let unknown = write("unknown2.toml", "[[joint]]\nname = \"FL_elbow\"\noffset = 0.0\n");
-    let o = astrodog(&["run", "--scenario", "tests/scenarios/pitch.toml", "--script", &unknown, "--out", out.to_str().unwrap()]);
+    let unknown = write(
+        "unknown2.toml",
+        "[[joint]]\nname = \"FL_elbow\"\noffset = 0.0\n",
+    );
+    let o = astrodog(&[
+        "run",
+        "--scenario",
+        "tests/scenarios/pitch.toml",
+        "--script",
+        &unknown,
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert!(!o.status.success());
     assert!(!out.exists());
     assert!(!out.with_extension("json.partial").exists());

@@ -11,12 +11,20 @@ fn shipped_urdf_holds_the_seed_numbers_and_the_two_decisions() {
     let mass = |n: &str| r.links[r.link_index(n).unwrap()].inertial.mass;
     assert_eq!(mass("trunk"), 4.713);
     for leg in ["FL", "FR", "RL", "RR"] {
-        assert_eq!(mass(&format!("{leg}_hip")), 0.605, "decision 2: the motor mass is the hip link's");
+        assert_eq!(
+            mass(&format!("{leg}_hip")),
+            0.605,
+            "decision 2: the motor mass is the hip link's"
+        );
         assert_eq!(mass(&format!("{leg}_thigh")), 1.013);
         assert_eq!(mass(&format!("{leg}_calf")), 0.166);
         assert_eq!(mass(&format!("{leg}_foot")), 0.06);
     }
-    assert!((r.total_mass() - 12.089).abs() < 1e-9, "total {}", r.total_mass());
+    assert!(
+        (r.total_mass() - 12.089).abs() < 1e-9,
+        "total {}",
+        r.total_mass()
+    );
     for (k, l) in r.limits.iter().enumerate() {
         assert_eq!(l.effort, 33.5);
         assert_eq!(l.velocity, 21.0);
