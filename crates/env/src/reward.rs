@@ -98,3 +98,78 @@ impl RewardState {
         m
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use astrodog_sim::{Robot, SelfContact, Sim, SimConfig};
+
+    fn frame_at(rpy_deg: [f64; 3]) -> Frame {
+        let robot = Robot::a1();
+        let init = astrodog_sim::InitialState {
+            attitude_rpy: rpy_deg.map(f64::to_radians),
+            body_rate: [0.0; 3],
+            joints: robot.nominal_pose(),
+        };
+        Sim::new(robot, SimConfig::default(), &init)
+            .unwrap()
+            .frame()
+    }
+
+    #[test]
+    fn smaller_attitude_error_gives_larger_reward_on_every_axis() {
+        for axis in 0..3 {
+            let mut last = f64::NEG_INFINITY;
+            for err in [120.0f64, 60.0, 30.0, 10.0, 1.0, 0.0] {
+                let mut rpy = [0.0; 3];
+                rpy[axis] = if axis == 0 { err.min(85.0) } else { err };
+                let mut r = RewardState::new(RewardConfig::default(), UnitQuaternion::identity());
+                let terms = r.terms(&frame_at(rpy));
+                let key = ["r1_roll", "r1_pitch", "r1_yaw"][axis];
+                assert!(
+                    terms[key] > last,
+                    "axis {axis}: error {err} gives {} after {last}",
+                    terms[key]
+                );
+                last = terms[key];
+            }
+            assert!(
+                (last - 1.0).abs() < 1e-9,
+                "zero error gives the full weight"
+            );
+        }
+    }
+
+    #[test]
+    fn penalties_fire_exactly_when_they_should() {
+        let mut f = frame_at([0.0; 3]);
+        let mut r = RewardState::new(RewardConfig::default(), UnitQuaternion::identity());
+        f.tau = [1.0; 12];
+        let t = r.terms(&f);
+        assert_eq!(t["r2_self_collision"], 0.0);
+        assert_eq!(
+            t["r2_motor_reversal"], 0.0,
+            "first step: nothing to reverse from"
+        );
+        f.tau[3] = -1.0;
+        f.tau[7] = -0.5;
+        f.self_collisions = vec![SelfContact {
+            links: [0, 5],
+            depth_m: 0.001,
+        }];
+        let t = r.terms(&f);
+        assert_eq!(t["r2_self_collision"], -0.03);
+        assert!(
+            (t["r2_motor_reversal"] + 0.002).abs() < 1e-12,
+            "two joints reversed"
+        );
+        let t = r.terms(&f);
+        assert_eq!(t["r2_motor_reversal"], 0.0, "same signs again: no reversal");
+        let sum = t["r1_roll"]
+            + t["r1_pitch"]
+            + t["r1_yaw"]
+            + t["r2_self_collision"]
+            + t["r2_motor_reversal"];
+        assert!((t["total"] - sum).abs() < 1e-12);
+    }
+}

@@ -11,7 +11,8 @@ pub enum Fidelity {
     /// For training: one physics step of one solver iteration per control step.
     #[default]
     Fast,
-    /// For verifying: eight solver substeps per control step.
+    /// For verifying: four solver substeps per control step (rapier's default), so the
+    /// joint dynamics are integrated four times finer than in training.
     Accurate,
 }
 
@@ -20,7 +21,7 @@ impl Fidelity {
     pub fn substeps(self) -> (usize, usize) {
         match self {
             Fidelity::Fast => (1, 1),
-            Fidelity::Accurate => (1, 8),
+            Fidelity::Accurate => (1, 4),
         }
     }
 
