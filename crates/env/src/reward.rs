@@ -54,48 +54,89 @@ impl RewardState {
         }
     }
 
-    /// The terms for a frame, by name, with their sum under `total`.
-    pub fn terms(&mut self, frame: &Frame) -> BTreeMap<String, f64> {
-        let e = attitude_error(frame, &self.target);
+    /// The target attitude.
+    pub fn target(&self) -> &UnitQuaternion<f64> {
+        &self.target
+    }
+
+    /// The reward of one step from the trunk attitude, whether any link pair is in
+    /// contact, and the drive torques.
+    pub fn compute(
+        &mut self,
+        attitude: &UnitQuaternion<f64>,
+        any_contact: bool,
+        tau: &[f64; NUM_JOINTS],
+    ) -> RewardTerms {
+        let e = attitude::error(attitude, &self.target);
         let w = self.cfg.attitude_weights;
-        let r1 = [
+        let attitude_terms = [
             w[0] * (-e.x * e.x).exp(),
             w[1] * (-e.y * e.y).exp(),
             w[2] * (-e.z * e.z).exp(),
         ];
-        let collision = if frame.self_collisions.is_empty() {
-            0.0
-        } else {
+        let self_collision = if any_contact {
             self.cfg.self_collision
+        } else {
+            0.0
         };
         let mut reversals = 0;
-        for k in 0..NUM_JOINTS {
-            let s = if frame.tau[k] > 0.0 {
+        for (last, t) in self.last_sign.iter_mut().zip(tau) {
+            let s = if *t > 0.0 {
                 1.0
-            } else if frame.tau[k] < 0.0 {
+            } else if *t < 0.0 {
                 -1.0
             } else {
                 0.0
             };
-            if s != 0.0 && self.last_sign[k] != 0.0 && s != self.last_sign[k] {
+            if s != 0.0 && *last != 0.0 && s != *last {
                 reversals += 1;
             }
             if s != 0.0 {
-                self.last_sign[k] = s;
+                *last = s;
             }
         }
-        let reversal = self.cfg.motor_reversal * reversals as f64;
-        let mut m = BTreeMap::new();
-        m.insert("r1_roll".into(), r1[0]);
-        m.insert("r1_pitch".into(), r1[1]);
-        m.insert("r1_yaw".into(), r1[2]);
-        m.insert("r2_self_collision".into(), collision);
-        m.insert("r2_motor_reversal".into(), reversal);
-        m.insert(
-            "total".into(),
-            r1.iter().sum::<f64>() + collision + reversal,
-        );
-        m
+        let motor_reversal = self.cfg.motor_reversal * reversals as f64;
+        RewardTerms {
+            attitude: attitude_terms,
+            self_collision,
+            motor_reversal,
+            total: attitude_terms.iter().sum::<f64>() + self_collision + motor_reversal,
+        }
+    }
+
+    /// The terms for a frame, by name, with their sum under `total`.
+    pub fn terms(&mut self, frame: &Frame) -> BTreeMap<String, f64> {
+        let [w, x, y, z] = frame.quat_wxyz;
+        let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
+        self.compute(&q, !frame.self_collisions.is_empty(), &frame.tau)
+            .to_map()
+    }
+}
+
+/// One step's reward terms.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RewardTerms {
+    /// `w_i exp(-e_i^2)` for roll, pitch, yaw.
+    pub attitude: [f64; 3],
+    /// The self-collision penalty (0 without contact).
+    pub self_collision: f64,
+    /// The motor-reversal penalty.
+    pub motor_reversal: f64,
+    /// Their sum.
+    pub total: f64,
+}
+
+impl RewardTerms {
+    /// The terms by name, as frames carry them.
+    pub fn to_map(&self) -> BTreeMap<String, f64> {
+        BTreeMap::from([
+            ("r1_roll".to_string(), self.attitude[0]),
+            ("r1_pitch".to_string(), self.attitude[1]),
+            ("r1_yaw".to_string(), self.attitude[2]),
+            ("r2_self_collision".to_string(), self.self_collision),
+            ("r2_motor_reversal".to_string(), self.motor_reversal),
+            ("total".to_string(), self.total),
+        ])
     }
 }
 
