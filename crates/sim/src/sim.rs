@@ -59,6 +59,14 @@ struct ContactPoint {
 }
 
 /// The state at the start of a physics step that the root-pose correction needs.
+/// Where the mass is and how momentum depends on the generalized velocities.
+struct Kinematics {
+    /// Centre of mass.
+    com: Vector3<f64>,
+    /// Centroidal momentum matrix: `(P, L) = a u`.
+    a: nalgebra::DMatrix<f64>,
+}
+
 struct Snapshot {
     centroidal: nalgebra::DMatrix<f64>,
     q: [f64; NUM_JOINTS],
@@ -110,6 +118,9 @@ pub struct Sim {
     /// Where the centre of mass must be: it moves ballistically in free fall.
     c_target: Vector3<f64>,
     targets: [f64; NUM_JOINTS],
+    /// The start-of-step state the root-pose correction needs, kept from the end of
+    /// the previous physics step.
+    start: Option<Snapshot>,
     t: f64,
     steps: u64,
     contacts: Vec<SelfContact>,
@@ -211,6 +222,31 @@ impl Sim {
             body_of_link[li] = lh.body;
             for c in &lh.colliders {
                 collider_link.insert(c.handle, li);
+            }
+        }
+        // Links of one leg cannot reach each other past the joint limits (and neighbours
+        // are excluded anyway): leave those pairs out of collision detection.
+        let branch: Vec<Option<usize>> = (0..robot.links.len())
+            .map(|mut i| {
+                while let Some(p) = robot.links[i].parent {
+                    if p == 0 {
+                        return Some(i);
+                    }
+                    i = p;
+                }
+                None
+            })
+            .collect();
+        for (handle, li) in &collider_link {
+            let groups = match branch[*li] {
+                None => InteractionGroups::all(),
+                Some(b) => {
+                    let own = Group::from_bits_truncate(1 << (1 + b % 31));
+                    InteractionGroups::new(own, Group::ALL ^ own, InteractionTestMode::And)
+                }
+            };
+            if let Some(c) = colliders.get_mut(*handle) {
+                c.set_collision_groups(groups);
             }
         }
         if body_of_link
@@ -361,6 +397,7 @@ impl Sim {
             l_target: Vector3::zeros(),
             c_target: Vector3::zeros(),
             targets: init.joints,
+            start: None,
             t: 0.0,
             steps: 0,
             contacts: Vec::new(),
@@ -376,7 +413,8 @@ impl Sim {
             let r = s.com - com;
             l0 += s.inertia * w_world + s.mass * r.cross(&w_world.cross(&r));
         }
-        sim.set_root_velocity_for(&states, &Vector3::zeros(), &l0);
+        let kin = sim.kinematics();
+        sim.set_root_velocity_for(&kin, &Vector3::zeros(), &l0);
         let m = sim.momentum();
         sim.p_target = m.linear;
         sim.l_target = m.angular;
@@ -533,65 +571,88 @@ impl Sim {
         Self::momentum_of(&self.link_states())
     }
 
-    /// Changes only the root's generalized velocities so that the total momentum
-    /// becomes `(p, l)` (in planar mode: its in-plane part, Px, Pz and Ly). Every root
-    /// change is a rigid motion of the whole robot, so joint motion is untouched.
-    /// Returns the change made to the root's generalized velocities.
-    fn set_root_velocity_for(
-        &mut self,
-        states: &[LinkState],
-        p: &Vector3<f64>,
-        l: &Vector3<f64>,
-    ) -> Vec<f64> {
-        let now = Self::momentum_of(states);
-        let com = now.com;
-        let n = self.root_dofs;
-        // Centroidal momentum matrix restricted to the root's columns.
-        let mut a = Matrix6::<f64>::zeros();
-        {
-            let mb = self.mb();
-            for (s, &id) in states.iter().zip(&self.link_ids) {
-                let j = mb.body_jacobian(id);
-                for d in 0..n {
-                    let v = Vector3::new(j[(0, d)] as f64, j[(1, d)] as f64, j[(2, d)] as f64);
-                    let w = Vector3::new(j[(3, d)] as f64, j[(4, d)] as f64, j[(5, d)] as f64);
-                    let lin = v * s.mass;
-                    let ang = s.inertia * w + (s.com - com).cross(&lin);
-                    for r in 0..3 {
-                        a[(r, d)] += lin[r];
-                        a[(3 + r, d)] += ang[r];
-                    }
+    /// The centroidal momentum matrix at the current configuration.
+    fn kinematics(&self) -> Kinematics {
+        let mb = self.mb();
+        let n = mb.ndofs();
+        let mut parts = Vec::with_capacity(self.link_ids.len());
+        let mut com = Vector3::zeros();
+        for (link, &id) in self.robot.links.iter().zip(&self.link_ids) {
+            let pose = mb.link(id).expect("link").local_to_world();
+            let rot = nquat(pose.rotation);
+            let r = rot.to_rotation_matrix();
+            let i = &link.inertial;
+            let c = nvec(pose.translation) + rot * i.com;
+            com += c * i.mass;
+            parts.push((i.mass, c, r.matrix() * i.inertia * r.matrix().transpose()));
+        }
+        com /= self.total_mass;
+        let mut a = nalgebra::DMatrix::<f64>::zeros(6, n);
+        for ((m, c, inertia), &id) in parts.iter().zip(&self.link_ids) {
+            let j = mb.body_jacobian(id);
+            let r = c - com;
+            for d in 0..n {
+                let v = Vector3::new(j[(0, d)] as f64, j[(1, d)] as f64, j[(2, d)] as f64) * *m;
+                let w = Vector3::new(j[(3, d)] as f64, j[(4, d)] as f64, j[(5, d)] as f64);
+                let ang = inertia * w + r.cross(&v);
+                for k in 0..3 {
+                    a[(k, d)] += v[k];
+                    a[(3 + k, d)] += ang[k];
                 }
             }
         }
-        let err = Vector6::new(
-            p.x - now.linear.x,
-            p.y - now.linear.y,
-            p.z - now.linear.z,
-            l.x - now.angular.x,
-            l.y - now.angular.y,
-            l.z - now.angular.z,
-        );
-        let du: Vec<f64> = if n == 6 {
-            match a.lu().solve(&err) {
-                Some(x) => x.iter().copied().collect(),
-                None => return vec![0.0; n],
+        Kinematics { com, a }
+    }
+
+    /// Total linear and angular momentum `A u`.
+    fn momentum_with(&self, kin: &Kinematics) -> (Vector3<f64>, Vector3<f64>) {
+        let u = self.mb().generalized_velocity();
+        let mut h = Vector6::<f64>::zeros();
+        for (d, x) in u.iter().enumerate() {
+            for r in 0..6 {
+                h[r] += kin.a[(r, d)] * *x as f64;
             }
-        } else {
-            // planar: rows Px, Pz, Ly against the root's (x, z, pitch) columns
-            let rows = [0usize, 2, 4];
-            let a3 = Matrix3::from_fn(|r, c| a[(rows[r], c)]);
-            let e3 = Vector3::new(err[0], err[2], err[4]);
-            match a3.lu().solve(&e3) {
-                Some(x) => x.iter().copied().collect(),
-                None => return vec![0.0; n],
-            }
-        };
-        let mut u = self.mb_mut().generalized_velocity_mut();
-        for (d, x) in du.iter().enumerate() {
-            u[d] += *x as f32;
         }
-        du
+        (
+            Vector3::new(h[0], h[1], h[2]),
+            Vector3::new(h[3], h[4], h[5]),
+        )
+    }
+
+    /// Solves the root block of `a` for a root velocity change that adds `err` to
+    /// the momentum (in planar mode: its in-plane part, Px, Pz and Ly).
+    fn solve_root(&self, a: &nalgebra::DMatrix<f64>, err: &Vector6<f64>) -> Option<Vec<f64>> {
+        if self.root_dofs == 6 {
+            let m = Matrix6::from_fn(|r, c| a[(r, c)]);
+            m.lu().solve(err).map(|x| x.iter().copied().collect())
+        } else {
+            let rows = [0usize, 2, 4];
+            let m = Matrix3::from_fn(|r, c| a[(rows[r], c)]);
+            m.lu()
+                .solve(&Vector3::new(err[0], err[2], err[4]))
+                .map(|x| x.iter().copied().collect())
+        }
+    }
+
+    /// Changes only the root's generalized velocities so that the total momentum
+    /// becomes `(p, l)`. Every root change is a rigid motion of the whole robot, so
+    /// joint motion is untouched.
+    fn set_root_velocity_for(&mut self, kin: &Kinematics, p: &Vector3<f64>, l: &Vector3<f64>) {
+        let (lin, ang) = self.momentum_with(kin);
+        let err = Vector6::new(
+            p.x - lin.x,
+            p.y - lin.y,
+            p.z - lin.z,
+            l.x - ang.x,
+            l.y - ang.y,
+            l.z - ang.z,
+        );
+        if let Some(du) = self.solve_root(&kin.a, &err) {
+            let mut u = self.mb_mut().generalized_velocity_mut();
+            for (d, x) in du.iter().enumerate() {
+                u[d] += *x as f32;
+            }
+        }
     }
 
     /// Sets the PD targets (rad), canonical order. A target beyond a joint's range
@@ -627,7 +688,15 @@ impl Sim {
         let dt = self.cfg.physics_dt();
         let g = Vector3::from(self.cfg.gravity);
         for _ in 0..self.cfg.physics_steps {
-            let start = self.cfg.momentum_projection.then(|| self.snapshot());
+            let start = if self.cfg.momentum_projection {
+                // the end state of the previous step, or computed now for the first
+                match self.start.take() {
+                    Some(s) => Some(s),
+                    None => Some(self.snapshot_with(self.kinematics().a)),
+                }
+            } else {
+                None
+            };
             self.pipeline.step(
                 self.gravity,
                 &self.params,
@@ -666,25 +735,24 @@ impl Sim {
         // Limits, contact impulses and the speed clamp are internal: whatever their
         // numerics, they must leave the total momentum as rapier's step left it.
         let before =
-            (!self.cfg.momentum_projection).then(|| Self::momentum_of(&self.link_states()));
+            (!self.cfg.momentum_projection).then(|| self.momentum_with(&self.kinematics()));
         self.enforce_joint_limits();
         if self.cfg.self_collision == SelfCollision::Resolve && !points.is_empty() {
             self.resolve_contacts(&points);
         }
         self.clamp_joint_speeds();
-        let states = self.link_states();
+        let kin = self.kinematics();
         match before {
-            Some(m) => {
-                self.set_root_velocity_for(&states, &m.linear, &m.angular);
-            }
+            Some((p, l)) => self.set_root_velocity_for(&kin, &p, &l),
             None => {
                 let (p, l) = (self.p_target, self.l_target);
-                self.set_root_velocity_for(&states, &p, &l);
+                self.set_root_velocity_for(&kin, &p, &l);
                 if let Some(start) = start {
-                    self.correct_root_pose(&states, start, p_start);
+                    self.correct_root_pose(&kin, start, p_start);
                     // the moved pose holds the same velocities; restore momentum once more
-                    let states = self.link_states();
-                    self.set_root_velocity_for(&states, &p, &l);
+                    let kin = self.kinematics();
+                    self.set_root_velocity_for(&kin, &p, &l);
+                    self.start = Some(self.snapshot_with(kin.a));
                 }
             }
         }
@@ -700,38 +768,15 @@ impl Sim {
             .coords()[4] as f64
     }
 
-    /// What the root-pose correction needs from the start of a physics step.
-    fn snapshot(&self) -> Snapshot {
-        let states = self.link_states();
-        let rotation = self.link_pose(0).1;
+    /// What the root-pose correction needs from the start of a physics step, given
+    /// the centroidal matrix there.
+    fn snapshot_with(&self, centroidal: nalgebra::DMatrix<f64>) -> Snapshot {
         Snapshot {
-            centroidal: self.centroidal_matrix(&states),
+            centroidal,
             q: self.joint_positions(),
-            rotation,
+            rotation: self.link_pose(0).1,
             planar_angle: (self.root_dofs == 3).then(|| self.planar_angle()),
         }
-    }
-
-    /// The centroidal momentum matrix: `(P, L) = A u` for generalized velocities `u`.
-    fn centroidal_matrix(&self, states: &[LinkState]) -> nalgebra::DMatrix<f64> {
-        let mb = self.mb();
-        let n = mb.ndofs();
-        let (com, _) = Self::com_of(states);
-        let mut a = nalgebra::DMatrix::<f64>::zeros(6, n);
-        for (s, &id) in states.iter().zip(&self.link_ids) {
-            let j = mb.body_jacobian(id);
-            let r = s.com - com;
-            for d in 0..n {
-                let v = Vector3::new(j[(0, d)] as f64, j[(1, d)] as f64, j[(2, d)] as f64) * s.mass;
-                let w = Vector3::new(j[(3, d)] as f64, j[(4, d)] as f64, j[(5, d)] as f64);
-                let ang = s.inertia * w + r.cross(&v);
-                for k in 0..3 {
-                    a[(k, d)] += v[k];
-                    a[(3 + k, d)] += ang[k];
-                }
-            }
-        }
-        a
     }
 
     /// The root velocity (its generalized entries) that gives momentum `(p, l)` at the
@@ -750,16 +795,7 @@ impl Sim {
                 h[r] -= a[(r, d)] * v;
             }
         }
-        if self.root_dofs == 6 {
-            let m = Matrix6::from_fn(|r, c| a[(r, c)]);
-            m.lu().solve(&h).map(|x| x.iter().copied().collect())
-        } else {
-            let rows = [0usize, 2, 4];
-            let m = Matrix3::from_fn(|r, c| a[(rows[r], c)]);
-            m.lu()
-                .solve(&Vector3::new(h[0], h[2], h[4]))
-                .map(|x| x.iter().copied().collect())
-        }
+        self.solve_root(a, &h)
     }
 
     /// Second-order root pose. rapier turns the root with the velocity at the end of its
@@ -768,24 +804,18 @@ impl Sim {
     /// the step is taken instead as `dt` times the mean of the zero-momentum root rates
     /// at the two ends of that chord (trapezoid rule), and the centre of mass is put
     /// where free fall has it. Joint angles are unchanged.
-    fn correct_root_pose(
-        &mut self,
-        states: &[LinkState],
-        start: &Snapshot,
-        p_start: &Vector3<f64>,
-    ) {
+    fn correct_root_pose(&mut self, kin: &Kinematics, start: &Snapshot, p_start: &Vector3<f64>) {
         let dt = self.cfg.physics_dt();
         let q = self.joint_positions();
         let qd: [f64; NUM_JOINTS] = std::array::from_fn(|k| (q[k] - start.q[k]) / dt);
-        let a_end = self.centroidal_matrix(states);
         let (Some(u0), Some(u1)) = (
             self.root_velocity_at(&start.centroidal, &qd, p_start, &self.l_target),
-            self.root_velocity_at(&a_end, &qd, &self.p_target, &self.l_target),
+            self.root_velocity_at(&kin.a, &qd, &self.p_target, &self.l_target),
         ) else {
             return;
         };
         let (origin, rotation) = self.link_pose(0);
-        let (com, _) = Self::com_of(states);
+        let com = kin.com;
         let mut disp = vec![0.0f32; self.mb().ndofs()];
         let turn: UnitQuaternion<f64>;
         if self.root_dofs == 6 {
