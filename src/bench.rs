@@ -91,6 +91,8 @@ struct Report {
     /// Angular-momentum drift over the motion without the projection, relative to its natural scale.
     momentum_drift_no_projection: f64,
     curve: Vec<Measure>,
+    /// Momentum drift without the projection, in zero gravity, by self-collision treatment.
+    drift: Vec<Measure>,
 }
 
 pub fn run(robot: Robot, json: bool, seconds: f64) -> Result<()> {
@@ -131,6 +133,29 @@ pub fn run(robot: Robot, json: bool, seconds: f64) -> Result<()> {
             )?);
         }
     }
+    // momentum drift of the physics itself (no projection) by self-collision treatment
+    let mut drift = Vec::new();
+    for sc in [
+        SelfCollision::Off,
+        SelfCollision::Rapier,
+        SelfCollision::Resolve,
+    ] {
+        for n in [1usize, 4, 8, 16] {
+            let cfg = SimConfig {
+                solver_iterations: n,
+                momentum_projection: false,
+                self_collision: sc,
+                gravity: [0.0; 3],
+                ..base.clone()
+            };
+            drift.push(measure(
+                &robot,
+                cfg,
+                seconds,
+                &format!("{sc:?} N={n}, no projection, zero g"),
+            )?);
+        }
+    }
     let no_proj = curve
         .iter()
         .find(|m| m.substeps == 1 && !m.momentum_projection)
@@ -150,6 +175,7 @@ pub fn run(robot: Robot, json: bool, seconds: f64) -> Result<()> {
         accurate_max_attitude_error_deg: accurate.max_attitude_error_deg,
         momentum_drift_no_projection: no_proj,
         curve,
+        drift,
     };
     if json {
         println!("{}", serde_json::to_string(&report)?);
@@ -163,7 +189,7 @@ pub fn run(robot: Robot, json: bool, seconds: f64) -> Result<()> {
             .chain(report.curve.iter())
         {
             println!(
-                "{:<28} {:>10.0} {:>9.1} {:>11.3} {:>10.2e} {:>10}",
+                "{:<40} {:>10.0} {:>9.1} {:>11.3} {:>10.2e} {:>10}",
                 m.label,
                 m.steps_per_s,
                 m.us_per_step,

@@ -12,6 +12,7 @@ use astrodog_env::{
 use astrodog_sim::{Fidelity, Robot, Scenario, Script, Sim};
 
 mod bench;
+mod serve;
 
 /// astrodog: a quadruped that rights itself in mid-air on an asteroid.
 #[derive(Parser)]
@@ -56,6 +57,8 @@ enum Command {
         #[arg(long, default_value_t = 8.0)]
         seconds: f64,
     },
+    /// Serve the browser visualiser: watch and steer maneuvers live in a browser.
+    Serve(serve::ServeArgs),
 }
 
 fn load_robot(path: &PathBuf) -> Result<Robot> {
@@ -143,6 +146,7 @@ fn main() -> ExitCode {
             urdf,
             seconds,
         } => load_robot(&urdf).and_then(|r| bench::run(r, json, seconds)),
+        Command::Serve(args) => serve::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,248 @@
+//! The WebSocket protocol: JSON text messages, each with a `type`.
+//!
+//! Viewer to server: `start`, `restart`, `pause`, `play`, `step`, `speed`, `stop`,
+//! `ping`. Server to viewer: `hello`, `episode`, `frame`, `state`, `end`, `error`,
+//! `pong`. A `frame` carries one trajectory frame of DESIGN.md's contract.
+
+use astrodog_env::EpisodeSummary;
+use astrodog_sim::{FrameRecord, Scenario, NUM_JOINTS};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{ClientError, ErrorCode};
+
+/// Slowest playback speed (times real time).
+pub const MIN_SPEED: f64 = 0.1;
+/// Fastest playback speed (times real time).
+pub const MAX_SPEED: f64 = 10.0;
+/// Most frames one `step` may ask for.
+pub const MAX_STEP_FRAMES: u32 = 10_000;
+
+/// A message from a viewer.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ClientMessage {
+    /// Starts a new episode, ending the viewer's current one.
+    Start(StartRequest),
+    /// Starts the last `start` again from the beginning.
+    Restart,
+    /// Holds playback (the simulation waits).
+    Pause,
+    /// Resumes playback.
+    Play,
+    /// While paused, advances by `frames` control steps (default 1).
+    Step {
+        /// Control steps to advance.
+        #[serde(default)]
+        frames: Option<u32>,
+    },
+    /// Sets the playback speed (times real time, 0.1 to 10).
+    Speed {
+        /// The speed.
+        value: f64,
+    },
+    /// Ends the current episode.
+    Stop,
+    /// Asks for a `pong`.
+    Ping,
+}
+
+/// What to run: a scenario, a policy and optional changes to the start and target.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StartRequest {
+    /// Scenario id (`/api/scenarios`).
+    pub scenario: String,
+    /// Policy id (`/api/policies`); the zero policy when absent.
+    #[serde(default)]
+    pub policy: Option<String>,
+    /// Initial `[roll, pitch, yaw]` (deg) instead of the scenario's.
+    #[serde(default)]
+    pub initial_attitude_deg: Option<[f64; 3]>,
+    /// Target `[roll, pitch, yaw]` (deg) instead of the scenario's.
+    #[serde(default)]
+    pub target_attitude_deg: Option<[f64; 3]>,
+    /// Playback speed (default 1).
+    #[serde(default)]
+    pub speed: Option<f64>,
+    /// Start paused at the first frame.
+    #[serde(default)]
+    pub paused: bool,
+}
+
+/// Parses a viewer's message, telling malformed JSON apart from unknown messages.
+pub fn parse(text: &str) -> Result<ClientMessage, ClientError> {
+    serde_json::from_str(text).map_err(|e| {
+        let code = match e.classify() {
+            serde_json::error::Category::Syntax | serde_json::error::Category::Eof => {
+                ErrorCode::BadJson
+            }
+            _ => ErrorCode::BadMessage,
+        };
+        let what = if code == ErrorCode::BadJson {
+            "malformed JSON"
+        } else {
+            "not a valid message"
+        };
+        ClientError::new(code, format!("{what}: {e}"))
+    })
+}
+
+/// Checks a playback speed.
+pub fn check_speed(speed: f64) -> Result<f64, ClientError> {
+    if speed.is_finite() && (MIN_SPEED..=MAX_SPEED).contains(&speed) {
+        Ok(speed)
+    } else {
+        Err(ClientError::new(
+            ErrorCode::OutOfRange,
+            format!("speed {speed} is outside [{MIN_SPEED}, {MAX_SPEED}]"),
+        ))
+    }
+}
+
+/// A message to a viewer (frames are written by [`frame_message`]).
+#[derive(Debug, Serialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum ServerMessage<'a> {
+    /// First message of a connection.
+    Hello {
+        /// Server version.
+        version: &'static str,
+        /// The limits this server enforces.
+        limits: LimitsInfo,
+    },
+    /// An episode starts; its frames follow.
+    Episode(Box<EpisodeInfo>),
+    /// Playback state after a command.
+    State {
+        /// Episode id.
+        episode: u64,
+        /// Whether playback is held.
+        paused: bool,
+        /// Playback speed.
+        speed: f64,
+    },
+    /// The episode ran to its end.
+    End {
+        /// Episode id.
+        episode: u64,
+        /// Frames produced (steps + 1).
+        frames: u64,
+        /// Frames dropped because the viewer did not keep up.
+        dropped: u64,
+        /// The runner's summary.
+        summary: &'a EpisodeSummary,
+    },
+    /// A message could not be acted on; the connection stays usable.
+    Error {
+        /// Episode id, when the error belongs to one.
+        #[serde(skip_serializing_if = "Option::is_none")]
+        episode: Option<u64>,
+        /// What went wrong.
+        #[serde(flatten)]
+        error: &'a ClientError,
+    },
+    /// Answer to `ping`.
+    Pong,
+}
+
+impl ServerMessage<'_> {
+    /// As JSON text.
+    pub fn to_text(&self) -> String {
+        // these types hold only strings, numbers and maps with string keys
+        serde_json::to_string(self)
+            .unwrap_or_else(|e| format!(r#"{{"type":"error","code":"internal","message":"{e}"}}"#))
+    }
+}
+
+/// Limits announced in `hello`.
+#[derive(Clone, Debug, Serialize)]
+pub struct LimitsInfo {
+    /// Largest message accepted (bytes).
+    pub max_message_bytes: usize,
+    /// Messages per second allowed on average.
+    pub messages_per_s: f64,
+    /// Frames buffered for a viewer before the oldest is dropped.
+    pub frame_buffer: usize,
+    /// Slowest and fastest playback speed.
+    pub speed: [f64; 2],
+}
+
+/// Everything a viewer needs to read an episode's frames.
+#[derive(Clone, Debug, Serialize)]
+pub struct EpisodeInfo {
+    /// Episode id, unique in this server; every frame carries it.
+    pub episode: u64,
+    /// Scenario id.
+    pub scenario_id: String,
+    /// The scenario as run (with the requested start and target).
+    pub scenario: Scenario,
+    /// Policy id.
+    pub policy: String,
+    /// Control rate (Hz): frame `seq` is at `t = seq / control_hz`.
+    pub control_hz: f64,
+    /// Frames to expect (steps + 1).
+    pub frames: usize,
+    /// Joint names, the order of `q`, `qd`, `tau`.
+    pub joint_names: [&'static str; NUM_JOINTS],
+    /// Link names, the order of `link_poses`.
+    pub link_names: Vec<String>,
+    /// Playback speed.
+    pub speed: f64,
+    /// Whether playback starts held.
+    pub paused: bool,
+}
+
+/// A frame message: `{"type":"frame","episode":E,"seq":N,"frame":{...}}`.
+pub fn frame_message(episode: u64, seq: u64, record: &FrameRecord<'_>) -> String {
+    let body = serde_json::to_string(record).unwrap_or_else(|_| "null".into());
+    format!(r#"{{"type":"frame","episode":{episode},"seq":{seq},"frame":{body}}}"#)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn malformed_json_and_unknown_messages_get_different_codes() {
+        assert_eq!(parse("{nope").unwrap_err().code, ErrorCode::BadJson);
+        assert_eq!(parse("").unwrap_err().code, ErrorCode::BadJson);
+        assert_eq!(
+            parse(r#"{"type":"fly"}"#).unwrap_err().code,
+            ErrorCode::BadMessage
+        );
+        assert_eq!(
+            parse(r#"{"type":"start"}"#).unwrap_err().code,
+            ErrorCode::BadMessage
+        );
+        assert_eq!(
+            parse(r#"{"type":"start","scenario":"a","extra":1}"#)
+                .unwrap_err()
+                .code,
+            ErrorCode::BadMessage
+        );
+        assert_eq!(
+            parse(r#"{"type":"speed","value":"fast"}"#)
+                .unwrap_err()
+                .code,
+            ErrorCode::BadMessage
+        );
+        assert_eq!(parse(r#"{"type":"pause"}"#).unwrap(), ClientMessage::Pause);
+        assert_eq!(
+            parse(r#"{"type":"step","frames":3}"#).unwrap(),
+            ClientMessage::Step { frames: Some(3) }
+        );
+        assert!(matches!(
+            parse(r#"{"type":"start","scenario":"pitch","policy":"zero","speed":2}"#).unwrap(),
+            ClientMessage::Start(StartRequest { speed: Some(s), .. }) if s == 2.0
+        ));
+    }
+
+    #[test]
+    fn speeds_outside_a_tenth_to_ten_times_are_refused() {
+        assert!(check_speed(0.1).is_ok());
+        assert!(check_speed(10.0).is_ok());
+        for s in [0.0, 0.05, 10.5, -1.0, f64::NAN] {
+            assert_eq!(check_speed(s).unwrap_err().code, ErrorCode::OutOfRange);
+        }
+    }
+}
