@@ -1172,15 +1172,4 @@ impl Sim {
             angular_momentum_scale: m.angular_scale,
         }
     }
-
-    /// Overrides the rate of the trunk in place (used by tests of the projection).
-    #[doc(hidden)]
-    pub fn debug_root_velocity(&self) -> Vec<f64> {
-        self.mb()
-            .generalized_velocity()
-            .iter()
-            .take(self.root_dofs)
-            .map(|v| *v as f64)
-            .collect()
-    }
 }
