@@ -1069,7 +1069,7 @@ impl Sim {
             }
         };
         let prediction = self.params.prediction_distance() as f64;
-        let mut rows: Vec<Row> = Vec::new();
+        let mut gs: Vec<(nalgebra::DVector<f64>, f64)> = Vec::new();
         for &ContactPoint {
             a,
             b,
@@ -1084,10 +1084,19 @@ impl Sim {
             let mut g = nalgebra::DVector::<f64>::zeros(ndofs);
             direction(b, &p, &n, &mut g, 1.0);
             direction(a, &p, &n, &mut g, -1.0);
-            let Some(sol) = lu.solve(&g.map(|x| x as f32)) else {
-                continue;
-            };
-            let minv_g = sol.map(|x| x as f64);
+            gs.push((g, gap));
+        }
+        if gs.is_empty() {
+            return;
+        }
+        // M^-1 G for every row in one solve
+        let mut minv = nalgebra::DMatrix::<f32>::from_fn(ndofs, gs.len(), |r, c| gs[c].0[r] as f32);
+        if !lu.solve_mut(&mut minv) {
+            return;
+        }
+        let mut rows: Vec<Row> = Vec::with_capacity(gs.len());
+        for (c, (g, gap)) in gs.into_iter().enumerate() {
+            let minv_g = minv.column(c).map(|x| x as f64);
             let k = g.dot(&minv_g);
             if k > 1e-12 {
                 rows.push(Row {
