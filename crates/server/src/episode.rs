@@ -5,8 +5,9 @@
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
-use astrodog_env::{run_episode, Episode, FrameSink, RewardConfig, StepRecord};
-use astrodog_sim::{InitialState, Robot, Scenario, Sim, SimError};
+use astrodog_env::{attitude_error, run_episode, Episode, FrameSink, RewardConfig, StepRecord};
+use astrodog_sim::{attitude, InitialState, Robot, Scenario, Sim, SimError};
+use nalgebra::UnitQuaternion;
 
 use crate::catalog::{PolicyLoader, PolicySource};
 use crate::error::{ClientError, ErrorCode};
@@ -91,6 +92,11 @@ pub struct EpisodePlan {
     pub policy: PolicySource,
 }
 
+/// A scenario's target attitude, as the runner computes it.
+pub fn target_attitude(sc: &Scenario) -> UnitQuaternion<f64> {
+    attitude::from_euler(sc.target.attitude_deg.map(f64::to_radians))
+}
+
 /// Returned by the sink to stop the runner when the viewer cancels.
 fn cancelled() -> SimError {
     SimError::Config("episode stopped by the viewer".into())
@@ -98,6 +104,7 @@ fn cancelled() -> SimError {
 
 struct ViewerSink<'a> {
     episode: u64,
+    target: UnitQuaternion<f64>,
     outbox: &'a Outbox,
     playback: &'a Playback,
     seq: u64,
@@ -158,9 +165,11 @@ impl FrameSink for ViewerSink<'_> {
         if self.playback.get().cancelled {
             return Err(cancelled());
         }
+        let e = attitude_error(rec.frame, &self.target).map(f64::to_degrees);
         let text = frame_message(
             self.episode,
             self.seq,
+            [e.x, e.y, e.z],
             &rec.frame.record(sim.robot(), rec.reward),
         );
         if !self.outbox.push_frame(self.episode, text, produced) {
@@ -213,6 +222,7 @@ pub fn spawn(
             let steps = plan.scenario.num_steps() as u64;
             let mut sink = ViewerSink {
                 episode: id,
+                target: target_attitude(&plan.scenario),
                 outbox: &outbox,
                 playback: &playback,
                 seq: 0,

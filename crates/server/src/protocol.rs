@@ -186,16 +186,29 @@ pub struct EpisodeInfo {
     pub joint_names: [&'static str; NUM_JOINTS],
     /// Link names, the order of `link_poses`.
     pub link_names: Vec<String>,
+    /// The target attitude as a quaternion `[w, x, y, z]` (the scenario's Euler
+    /// convention applied here, so the page need not restate it).
+    pub target_quat_wxyz: [f64; 4],
     /// Playback speed.
     pub speed: f64,
     /// Whether playback starts held.
     pub paused: bool,
 }
 
-/// A frame message: `{"type":"frame","episode":E,"seq":N,"frame":{...}}`.
-pub fn frame_message(episode: u64, seq: u64, record: &FrameRecord<'_>) -> String {
+/// A frame message: `{"type":"frame","episode":E,"seq":N,"attitude_error_deg":[..],
+/// "frame":{...}}`, the frame being the trajectory file's (DESIGN.md's contract) and the
+/// error the runner's per-axis attitude error against the target.
+pub fn frame_message(
+    episode: u64,
+    seq: u64,
+    attitude_error_deg: [f64; 3],
+    record: &FrameRecord<'_>,
+) -> String {
     let body = serde_json::to_string(record).unwrap_or_else(|_| "null".into());
-    format!(r#"{{"type":"frame","episode":{episode},"seq":{seq},"frame":{body}}}"#)
+    let [r, p, y] = attitude_error_deg;
+    format!(
+        r#"{{"type":"frame","episode":{episode},"seq":{seq},"attitude_error_deg":[{r},{p},{y}],"frame":{body}}}"#
+    )
 }
 
 #[cfg(test)]

@@ -151,6 +151,10 @@ impl Session {
             frames: plan.scenario.num_steps() + 1,
             joint_names: astrodog_sim::JOINT_NAMES,
             link_names: self.app.robot.link_names(),
+            target_quat_wxyz: {
+                let q = episode::target_attitude(&plan.scenario);
+                [q.w, q.i, q.j, q.k]
+            },
             speed,
             paused: req.paused,
         };

@@ -40,6 +40,7 @@ async fn frames_arrive_in_order_with_the_contract_fields_then_the_summary() {
     assert_eq!(ep["control_hz"], HZ);
     assert_eq!(ep["frames"], 1921);
     assert_eq!(ep["joint_names"].as_array().unwrap().len(), 12);
+    assert_eq!(ep["target_quat_wxyz"], json!([1.0, 0.0, 0.0, 0.0]));
     let links = ep["link_names"].as_array().unwrap().len();
     let mut seq = 0u64;
     let end = loop {
@@ -76,7 +77,10 @@ async fn frames_arrive_in_order_with_the_contract_fields_then_the_summary() {
         let poses = f["link_poses"].as_array().unwrap();
         assert_eq!(poses.len(), links);
         assert!(poses.iter().all(|p| p.as_array().unwrap().len() == 7));
+        assert_eq!(m["attitude_error_deg"].as_array().map(|a| a.len()), Some(3));
         if seq == 0 {
+            let err = m["attitude_error_deg"][1].as_f64().unwrap();
+            assert!((err - 140.0).abs() < 1e-3, "the target is level: {err}");
             let pitch = f["euler_deg"][1].as_f64().unwrap();
             assert!(
                 (pitch - 140.0).abs() < 1e-3,

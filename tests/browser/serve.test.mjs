@@ -1,0 +1,183 @@
+// End to end in a real browser: `astrodog serve` on a loopback port, Debian's chromium
+// driven by playwright-core. Opens the page, starts a maneuver, checks that the
+// attitude plot and the 3D view update, pauses, steps, speeds up, replays the episode
+// without simulating again, and saves a screenshot.
+import { test, before, after } from 'node:test';
+import assert from 'node:assert/strict';
+import { spawn } from 'node:child_process';
+import { mkdtempSync, mkdirSync, rmSync } from 'node:fs';
+import { tmpdir } from 'node:os';
+import path from 'node:path';
+import { fileURLToPath } from 'node:url';
+import { chromium } from 'playwright-core';
+
+const root = path.resolve(path.dirname(fileURLToPath(import.meta.url)), '../..');
+const bin = process.env.ASTRODOG_BIN || path.join(root, 'target/debug/astrodog');
+const shotDir = process.env.SCREENSHOT_DIR || path.join(root, 'out/screenshots');
+const chromiumPath = process.env.CHROMIUM || '/usr/bin/chromium';
+
+let server;
+let url;
+let context;
+let page;
+let userDir;
+const pageErrors = [];
+
+function startServer() {
+  return new Promise((resolve, reject) => {
+    server = spawn(bin, ['serve', '--addr', '127.0.0.1:0'], { cwd: root, stdio: ['ignore', 'pipe', 'pipe'] });
+    let out = '';
+    const timer = setTimeout(() => reject(new Error(`no address printed by ${bin}: ${out}`)), 30000);
+    server.stdout.on('data', (d) => {
+      out += d;
+      const m = out.match(/open (http:\/\/\S+)/);
+      if (m) {
+        clearTimeout(timer);
+        resolve(m[1]);
+      }
+    });
+    server.stderr.on('data', (d) => (out += d));
+    server.on('exit', (code) => reject(new Error(`server exited ${code}: ${out}`)));
+  });
+}
+
+const state = () => page.evaluate(() => window.astrodog.state);
+
+async function waitFor(pred, what, timeout = 20000) {
+  const end = Date.now() + timeout;
+  let s;
+  while (Date.now() < end) {
+    s = await state();
+    if (pred(s)) return s;
+    await page.waitForTimeout(50);
+  }
+  assert.fail(`timed out waiting for ${what}: ${JSON.stringify(s)}`);
+}
+
+before(async () => {
+  url = await startServer();
+  userDir = mkdtempSync(path.join(tmpdir(), 'astrodog-chromium-'));
+  context = await chromium.launchPersistentContext(userDir, {
+    executablePath: chromiumPath,
+    headless: true,
+    viewport: { width: 1600, height: 900 },
+    args: [
+      '--headless',
+      '--no-sandbox',
+      '--disable-gpu',
+      '--disable-quic',
+      '--no-first-run',
+      '--disable-background-networking',
+      '--disable-component-update',
+      '--disable-sync',
+      // WebGL through SwiftShader, the software renderer, since there is no GPU
+      '--enable-unsafe-swiftshader',
+      '--use-angle=swiftshader',
+    ],
+  });
+  page = context.pages()[0] || (await context.newPage());
+  page.on('pageerror', (e) => pageErrors.push(String(e)));
+  page.on('console', (m) => {
+    if (m.type() === 'error') pageErrors.push(m.text());
+  });
+});
+
+after(async () => {
+  if (context) await context.close();
+  if (server) server.kill();
+  if (userDir) rmSync(userDir, { recursive: true, force: true });
+});
+
+test('the page runs a maneuver live, with plots, 3D view, controls and replay', async () => {
+  await page.goto(`${url}?scenario=cat_righting&policy=script/cat_righting&autoplay=0`);
+  await waitFor((s) => s.connected && s.renderCount > 2, 'the page to connect and render');
+  assert.equal(await page.locator('#scenario').inputValue(), 'cat_righting');
+  assert.equal(await page.locator('#policy').inputValue(), 'script/cat_righting');
+  const before = await state();
+  assert.equal(before.episode, null, 'nothing runs before Run');
+  const canvas = page.locator('#canvas canvas');
+  const still = await canvas.screenshot();
+
+  // start a maneuver at real time
+  await page.click('#run');
+  let s = await waitFor((s) => s.mode === 'live' && s.t > 1.5, 'live frames past 1.5 s');
+  assert.ok(s.framesReceived >= 360, `frames arrive: ${s.framesReceived}`);
+  assert.ok(s.plotPoints > 300, `the attitude plot has the frames: ${s.plotPoints}`);
+  assert.ok(s.plotUpdates > 3, `and redraws: ${s.plotUpdates}`);
+  assert.notDeepEqual(s.trunkQuaternion, before.trunkQuaternion, 'the trunk turned in 3D');
+  const moving = await canvas.screenshot();
+  assert.notDeepEqual(moving, still, 'the 3D view changed');
+  const r0 = s.renderCount;
+  await page.waitForTimeout(500);
+  s = await state();
+  assert.ok(s.renderCount > r0 + 5, 'the view keeps rendering');
+  console.log(`# headless software-GL render rate: ${s.fps} fps`);
+
+  // pause holds the episode; step advances one control step
+  await page.click('#play');
+  s = await waitFor((s) => s.paused, 'pause');
+  await page.waitForTimeout(300);
+  const held = await state();
+  await page.waitForTimeout(300);
+  assert.equal((await state()).t, held.t, 'paused');
+  await page.click('#step');
+  s = await waitFor((s) => s.t > held.t, 'a step');
+  assert.ok(Math.abs(s.t - held.t - 1 / 240) < 1e-9, `one control step: ${held.t} -> ${s.t}`);
+
+  // 10x to the end
+  await page.$eval('#speed', (el) => {
+    el.value = '1';
+    el.dispatchEvent(new Event('input'));
+  });
+  assert.equal(await page.locator('#speed-out').textContent(), '10.00×');
+  await page.waitForTimeout(200);
+  await page.click('#play');
+  s = await waitFor((s) => s.ended && s.mode === 'done', 'the episode to end', 30000);
+  assert.equal(s.framesInEpisode, 1921, 'every frame of the 8 s episode');
+  assert.ok(s.pitch < -20, `the script pitched the trunk: ${s.pitch}`);
+  const received = s.framesReceived;
+
+  // replay the recorded frames, no new simulation
+  await page.$eval('#speed', (el) => {
+    el.value = '0.3';
+    el.dispatchEvent(new Event('input'));
+  });
+  await page.click('#replay');
+  s = await waitFor((s) => s.mode === 'replay' && s.t > 0.5, 'the replay to play');
+  const mid = s.t;
+  await waitFor((s) => s.t > mid + 0.5, 'the replay to advance');
+  s = await state();
+  assert.equal(s.framesReceived, received, 'the replay uses the recorded frames');
+  assert.equal(s.episode, before.episode === null ? s.episode : before.episode);
+
+  // let the replay reach the middle of the maneuver for the screenshot
+  await waitFor((s) => s.t > 4.0, 'the replay to reach 4 s', 30000);
+  await page.click('#play');
+  await waitFor((s) => s.mode === 'replay', 'replay paused');
+  await page.waitForTimeout(300);
+  mkdirSync(shotDir, { recursive: true });
+  const file = path.join(shotDir, 'serve.png');
+  await page.screenshot({ path: file });
+  console.log(`# screenshot: ${file}`);
+  assert.deepEqual(pageErrors, [], 'no errors on the page');
+  assert.deepEqual(s.errors, [], 'no error messages from the server');
+});
+
+test('links in self-collision are highlighted', async () => {
+  // the left legs cross under the trunk: the rear thigh meets the front foot
+  await page.selectOption('#policy', 'script/cross_left_legs');
+  await page.$eval('#speed', (el) => {
+    el.value = '1';
+    el.dispatchEvent(new Event('input'));
+  });
+  await page.selectOption('#scenario', 'zero_g');
+  await waitFor((s) => s.ended && s.mode === 'done', 'the crossing to end', 30000);
+  const hits = await page.evaluate(() => window.astrodog.collisionFrames());
+  assert.ok(hits.length > 0, 'the crossing makes contact');
+  await page.evaluate((i) => window.astrodog.seek(i), hits[Math.floor(hits.length / 3)]);
+  const s = await waitFor((s) => s.shownCollisions.length > 0 && s.highlighted.length > 0, 'a highlighted contact');
+  assert.deepEqual([...s.highlighted].sort(), [...new Set(s.shownCollisions)].sort());
+  await page.click('#canvas canvas', { position: { x: 5, y: 5 } });
+  await page.screenshot({ path: path.join(shotDir, 'serve-collision.png') });
+  assert.deepEqual(pageErrors, [], 'no errors on the page');
+});
