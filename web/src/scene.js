@@ -86,6 +86,9 @@ export class RobotView {
     this.renderer.domElement.style.width = `${w}px`;
     this.renderer.domElement.style.height = `${h}px`;
     this.camera.aspect = w / h;
+    // centre the robot in the part of the view that the HUD does not cover
+    const shift = Math.min(150, w * 0.12);
+    this.camera.setViewOffset(w, h, -shift, 0, w, h);
     this.camera.updateProjectionMatrix();
   }
 
