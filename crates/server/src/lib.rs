@@ -10,6 +10,8 @@
 //! and hands frames to a bounded per-viewer queue: a viewer that reads too slowly loses
 //! its oldest frames and never holds up a simulation, its own or another's.
 
+#![warn(missing_docs)]
+
 mod catalog;
 mod episode;
 mod error;
