@@ -1,7 +1,7 @@
 //! Speed of astrodog-ppo on the seed's sizes: one update of a 48,000-step batch on 1 and 2
 //! threads, and batched inference for 1 and 64 observations.
 //!
-//! `cargo run --release -p astrodog-ppo --example bench [-- --updates N]`
+//! `cargo run --release -p astrodog-ppo --example bench [-- --updates N] [--threads N]`
 
 use std::time::Instant;
 
@@ -67,12 +67,17 @@ fn time_inference(ppo: &Ppo, policy: &Policy, n: usize, rng: &mut ChaCha8Rng) ->
     (act_us, mean_us)
 }
 
-fn main() {
-    let updates: usize = std::env::args()
-        .skip_while(|a| a != "--updates")
+fn arg(name: &str) -> Option<usize> {
+    std::env::args()
+        .skip_while(|a| a != name)
         .nth(1)
         .and_then(|s| s.parse().ok())
-        .unwrap_or(3);
+}
+
+fn main() {
+    let updates = arg("--updates").unwrap_or(3);
+    // --threads N: only the update on N threads (for profiling).
+    let only = arg("--threads");
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     let ppo = Ppo::new(OBS, ACT, PpoConfig::default(), 1).expect("ppo");
     let batch = rollout(&ppo, 64, 750, &mut rng);
@@ -85,6 +90,11 @@ fn main() {
         cfg.actor_hidden,
         cfg.critic_hidden
     );
+    if let Some(threads) = only {
+        let t = time_updates(threads, updates, &batch);
+        println!("  {threads} thread(s): {t:.3} s");
+        return;
+    }
     let t1 = time_updates(1, updates, &batch);
     println!("  1 thread : {t1:.3} s");
     let t2 = time_updates(2, updates, &batch);

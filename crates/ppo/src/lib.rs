@@ -11,6 +11,8 @@
 //! pool and sums them in a fixed order, so its result is the same on any number of threads;
 //! inference ([`Ppo::act`], [`Policy::act_mean`]) runs on the calling thread.
 
+#![warn(missing_docs)]
+
 mod error;
 mod files;
 pub mod mlp;

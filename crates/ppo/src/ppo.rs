@@ -950,7 +950,8 @@ impl Ppo {
     ///    loss gradient, global-norm clipping, Adam at the scheduled learning rate.
     ///
     /// `progress` in [0, 1] (training steps done / total) drives the learning-rate schedule.
-    /// Runs on the current rayon thread pool; the result does not depend on its size.
+    /// Runs on the current rayon thread pool; the result does not depend on its size. On an
+    /// error (bad rollout, a non-finite gradient) the learner is left as it was.
     pub fn update(&mut self, rollout: &Rollout, progress: f64) -> Result<UpdateStats, PpoError> {
         let start = Instant::now();
         self.check_rollout(rollout)?;
@@ -959,6 +960,27 @@ impl Ppo {
                 "progress {progress} outside [0, 1]"
             )));
         }
+        let before = (
+            self.model.params.clone(),
+            self.adam.clone(),
+            self.normalizer.clone(),
+            self.rng.clone(),
+        );
+        let result = self.run_update(rollout, progress, start);
+        if result.is_err() {
+            let (params, adam, normalizer, rng) = before;
+            self.model.set_params(params)?;
+            (self.adam, self.normalizer, self.rng) = (adam, normalizer, rng);
+        }
+        result
+    }
+
+    fn run_update(
+        &mut self,
+        rollout: &Rollout,
+        progress: f64,
+        start: Instant,
+    ) -> Result<UpdateStats, PpoError> {
         if self.cfg.normalize_observations {
             self.normalizer.update(&rollout.obs);
         }
@@ -969,12 +991,18 @@ impl Ppo {
         let n = rollout.len();
         let mut order: Vec<usize> = (0..n).collect();
         let (mut policy_loss, mut value_loss, mut kl, mut grad_norm) = (0.0, 0.0, 0.0, 0.0);
-        let (mut clipped, mut seen, mut minibatches) = (0usize, 0usize, 0usize);
+        let (mut clipped, mut seen, mut minibatches) = (0.0, 0usize, 0usize);
         for _epoch in 0..self.cfg.epochs {
             order.shuffle(&mut self.rng);
             for idx in order.chunks(self.cfg.minibatch_size) {
                 let mut eval = self.evaluate_indices(&batch, idx)?;
                 let norm = clip_grad_norm(&mut eval.gradient, self.cfg.max_grad_norm);
+                if !norm.is_finite() {
+                    return Err(PpoError::InvalidInput(format!(
+                        "non-finite gradient (norm {norm}) in update {}: not applied",
+                        self.updates + 1
+                    )));
+                }
                 let mut params = self.model.params.clone();
                 self.adam.step(&mut params, &eval.gradient, lr);
                 self.model.set_params(params)?;
@@ -982,7 +1010,7 @@ impl Ppo {
                 value_loss += eval.value_loss;
                 kl += eval.approx_kl;
                 grad_norm += norm;
-                clipped += (eval.clip_fraction * idx.len() as f64).round() as usize;
+                clipped += eval.clip_fraction * idx.len() as f64;
                 seen += idx.len();
                 minibatches += 1;
             }
@@ -994,7 +1022,7 @@ impl Ppo {
             value_loss: value_loss / m,
             entropy: self.entropy(),
             approx_kl: kl / m,
-            clip_fraction: clipped as f64 / seen as f64,
+            clip_fraction: clipped / seen as f64,
             learning_rate: lr,
             grad_norm: grad_norm / m,
             explained_variance,

@@ -530,6 +530,15 @@ fn bad_input_is_refused_with_an_error() {
     ));
     assert_eq!(ppo.updates(), 0);
     assert!(Ppo::new(0, ACT, small(), 1).is_err());
+    // Rewards so large that the gradient overflows: refused, and the learner is unchanged.
+    let mut huge = collect(&ppo, 2, 8, 1);
+    huge.rewards.iter_mut().for_each(|r| *r = 3e38);
+    let params = ppo.model().params().to_vec();
+    let norm = ppo.normalizer().clone();
+    let err = ppo.update(&huge, 0.0).unwrap_err().to_string();
+    assert!(err.contains("non-finite"), "{err}");
+    assert_eq!(bits(ppo.model().params()), bits(&params));
+    assert_eq!(ppo.normalizer(), &norm);
 }
 
 // ---------------------------------------------------------------- determinism
@@ -575,6 +584,28 @@ fn same_seed_same_results_bit_for_bit_on_any_thread_count() {
         bits(&other.model().params()[..10]),
         "another seed"
     );
+}
+
+#[test]
+fn learner_and_policy_can_be_shared_across_rollout_threads() {
+    fn shareable<T: Send + Sync>() {}
+    shareable::<Ppo>();
+    shareable::<Policy>();
+    // Acting from several rayon workers at once, each with its own RNG.
+    use rayon::prelude::*;
+    let ppo = Ppo::new(OBS, ACT, small(), 1).unwrap();
+    let obs = vec![0.1; 2 * OBS];
+    let together: Vec<_> = (0..8u64)
+        .into_par_iter()
+        .map(|w| ppo.act(&obs, 2, &mut ChaCha8Rng::seed_from_u64(w)).unwrap())
+        .collect();
+    for (w, got) in together.iter().enumerate() {
+        assert_eq!(
+            got,
+            &ppo.act(&obs, 2, &mut ChaCha8Rng::seed_from_u64(w as u64))
+                .unwrap()
+        );
+    }
 }
 
 #[test]
