@@ -73,18 +73,18 @@ impl MlpShape {
     }
 
     /// `(in, out)` of layer `l`.
-    pub fn layer_dims(&self, l: usize) -> (usize, usize) {
+    pub(crate) fn layer_dims(&self, l: usize) -> (usize, usize) {
         (self.sizes[l], self.sizes[l + 1])
     }
 
     /// Range of layer `l`'s weight (out x in) in the flat vector.
-    pub fn weight_range(&self, l: usize) -> std::ops::Range<usize> {
+    pub(crate) fn weight_range(&self, l: usize) -> std::ops::Range<usize> {
         let (i, o) = self.layer_dims(l);
         self.offsets[l]..self.offsets[l] + o * i
     }
 
     /// Range of layer `l`'s bias (out) in the flat vector.
-    pub fn bias_range(&self, l: usize) -> std::ops::Range<usize> {
+    pub(crate) fn bias_range(&self, l: usize) -> std::ops::Range<usize> {
         let (i, o) = self.layer_dims(l);
         let start = self.offsets[l] + o * i;
         start..start + o
@@ -96,7 +96,7 @@ impl MlpShape {
 
     /// Orthogonal weights (gain `hidden_gain` on hidden layers, `output_gain` on the last),
     /// zero biases: the usual PPO initialisation.
-    pub fn init(&self, rng: &mut impl Rng, hidden_gain: f64, output_gain: f64) -> Vec<f32> {
+    pub(crate) fn init(&self, rng: &mut impl Rng, hidden_gain: f64, output_gain: f64) -> Vec<f32> {
         let mut params = vec![0.0f32; self.n_params];
         for l in 0..self.layers() {
             let (i, o) = self.layer_dims(l);
@@ -116,7 +116,7 @@ impl MlpShape {
 
     /// Forward pass of `n` rows `x` (n x input): writes the output (n x output) to `out` and,
     /// when `hidden` is given, the post-tanh activations of every hidden layer (for backward).
-    pub fn forward(
+    pub(crate) fn forward(
         &self,
         params: &[f32],
         x: &[f32],
@@ -181,7 +181,7 @@ impl MlpShape {
 
     /// Backward pass: from `d_out` = dL/d(output) (n x output) and the trace of the forward
     /// pass on the same `x`, writes dL/d(params) to `grad` (overwritten, length n_params).
-    pub fn backward(
+    pub(crate) fn backward(
         &self,
         params: &[f32],
         x: &[f32],
