@@ -13,7 +13,7 @@ const OBS: usize = 27;
 const ACT: usize = 12;
 
 fn rollout(ppo: &Ppo, envs: usize, steps: usize, rng: &mut ChaCha8Rng) -> Rollout {
-    let mut r = Rollout::new(envs, steps, OBS, ACT);
+    let mut r = Rollout::zeroed(envs, steps, OBS, ACT);
     for t in 0..steps {
         let obs: Vec<f32> = (0..envs * OBS)
             .map(|_| rng.random_range(-3.0..3.0))

@@ -248,7 +248,7 @@ pub struct Rollout {
     pub last_values: Vec<f32>,
 }
 
-/// One control step of every environment, for [`Rollout::write_step`].
+/// One control step of every environment, for [`Rollout::push_step`].
 #[derive(Debug, Clone, Copy)]
 pub struct StepRecord<'a> {
     /// Observations the policy acted on, `envs * obs_dim`.
@@ -268,8 +268,29 @@ pub struct StepRecord<'a> {
 }
 
 impl Rollout {
-    /// A zero-filled rollout of `steps x envs` transitions.
+    /// An empty rollout with room for `steps x envs` transitions: fill it in time-major
+    /// order with [`Rollout::push_step`] (or by extending the vectors), then set
+    /// `last_values`.
     pub fn new(envs: usize, steps: usize, obs_dim: usize, act_dim: usize) -> Self {
+        let n = envs * steps;
+        Rollout {
+            envs,
+            steps,
+            obs_dim,
+            act_dim,
+            obs: Vec::with_capacity(n * obs_dim),
+            actions: Vec::with_capacity(n * act_dim),
+            log_probs: Vec::with_capacity(n),
+            values: Vec::with_capacity(n),
+            rewards: Vec::with_capacity(n),
+            dones: Vec::with_capacity(n),
+            bootstrap: Vec::with_capacity(n),
+            last_values: Vec::with_capacity(envs),
+        }
+    }
+
+    /// A full-size rollout of zeros, for writing transitions by index.
+    pub fn zeroed(envs: usize, steps: usize, obs_dim: usize, act_dim: usize) -> Self {
         let n = envs * steps;
         Rollout {
             envs,
@@ -297,17 +318,17 @@ impl Rollout {
         self.len() == 0
     }
 
-    /// Writes control step `t` of every environment.
-    pub fn write_step(&mut self, t: usize, s: StepRecord<'_>) -> Result<(), PpoError> {
-        if t >= self.steps {
+    /// Appends the next control step of every environment.
+    pub fn push_step(&mut self, s: StepRecord<'_>) -> Result<(), PpoError> {
+        let e = self.envs;
+        if self.rewards.len() + e > self.len() {
             return Err(PpoError::InvalidInput(format!(
-                "step {t} outside a rollout of {} steps",
+                "rollout already holds its {} steps",
                 self.steps
             )));
         }
-        let (e, o, a) = (self.envs, self.obs_dim, self.act_dim);
-        check_len("step obs", s.obs.len(), e * o)?;
-        check_len("step actions", s.actions.len(), e * a)?;
+        check_len("step obs", s.obs.len(), e * self.obs_dim)?;
+        check_len("step actions", s.actions.len(), e * self.act_dim)?;
         for (what, len) in [
             ("step log_probs", s.log_probs.len()),
             ("step values", s.values.len()),
@@ -317,14 +338,13 @@ impl Rollout {
         ] {
             check_len(what, len, e)?;
         }
-        let i = t * e;
-        self.obs[i * o..(i + e) * o].copy_from_slice(s.obs);
-        self.actions[i * a..(i + e) * a].copy_from_slice(s.actions);
-        self.log_probs[i..i + e].copy_from_slice(s.log_probs);
-        self.values[i..i + e].copy_from_slice(s.values);
-        self.rewards[i..i + e].copy_from_slice(s.rewards);
-        self.dones[i..i + e].copy_from_slice(s.dones);
-        self.bootstrap[i..i + e].copy_from_slice(s.bootstrap);
+        self.obs.extend_from_slice(s.obs);
+        self.actions.extend_from_slice(s.actions);
+        self.log_probs.extend_from_slice(s.log_probs);
+        self.values.extend_from_slice(s.values);
+        self.rewards.extend_from_slice(s.rewards);
+        self.dones.extend_from_slice(s.dones);
+        self.bootstrap.extend_from_slice(s.bootstrap);
         Ok(())
     }
 

@@ -46,18 +46,15 @@ fn collect(ppo: &Ppo, envs: usize, steps: usize, seed: u64) -> Rollout {
         let bootstrap: Vec<f32> = (0..envs)
             .map(|e| if dones[e] { next_v[e] } else { 0.0 })
             .collect();
-        r.write_step(
-            t,
-            StepRecord {
-                obs: &obs,
-                actions: &actions,
-                log_probs: &log_probs,
-                values: &values,
-                rewards: &rewards,
-                dones: &dones,
-                bootstrap: &bootstrap,
-            },
-        )
+        r.push_step(StepRecord {
+            obs: &obs,
+            actions: &actions,
+            log_probs: &log_probs,
+            values: &values,
+            rewards: &rewards,
+            dones: &dones,
+            bootstrap: &bootstrap,
+        })
         .unwrap();
     }
     let last: Vec<f32> = (0..envs * OBS)
@@ -236,7 +233,7 @@ fn gae_matches_a_hand_computation_with_terminal_and_truncated_ends() {
     // Two envs, three steps, time-major (index t * 2 + e).
     // env 0: the episode is cut by the time limit after t = 1 (bootstrap 4.0).
     // env 1: the episode terminates after t = 2 (bootstrap 0; last value ignored).
-    let mut r = Rollout::new(2, 3, 1, 1);
+    let mut r = Rollout::zeroed(2, 3, 1, 1);
     r.rewards = vec![1.0, 0.0, 2.0, 0.0, 3.0, 1.0];
     r.values = vec![0.5, 0.0, 1.0, 0.0, 1.5, 0.0];
     r.dones = vec![false, false, true, false, false, true];
@@ -304,7 +301,7 @@ fn the_first_minibatch_sees_a_ratio_of_one() {
 fn bandit_batch(ppo: &Ppo, reward: f32, log_prob_shift: f32) -> Rollout {
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     let n = 16;
-    let mut r = Rollout::new(n, 1, OBS, ACT);
+    let mut r = Rollout::zeroed(n, 1, OBS, ACT);
     r.obs = (0..n * OBS).map(|_| rng.random_range(-1.0..1.0)).collect();
     let (a, lp, _) = ppo.act(&r.obs, n, &mut rng).unwrap();
     r.actions = a;
@@ -530,6 +527,30 @@ fn bad_input_is_refused_with_an_error() {
     ));
     assert_eq!(ppo.updates(), 0);
     assert!(Ppo::new(0, ACT, small(), 1).is_err());
+    // A rollout pushed only half full is refused; one pushed past its steps too.
+    let full = collect(&ppo, 2, 8, 1);
+    let mut half = Rollout::new(2, 8, OBS, ACT);
+    fn step(r: &Rollout, t: usize) -> StepRecord<'_> {
+        StepRecord {
+            obs: &r.obs[t * 2 * OBS..(t + 1) * 2 * OBS],
+            actions: &r.actions[t * 2 * ACT..(t + 1) * 2 * ACT],
+            log_probs: &r.log_probs[t * 2..(t + 1) * 2],
+            values: &r.values[t * 2..(t + 1) * 2],
+            rewards: &r.rewards[t * 2..(t + 1) * 2],
+            dones: &r.dones[t * 2..(t + 1) * 2],
+            bootstrap: &r.bootstrap[t * 2..(t + 1) * 2],
+        }
+    }
+    for t in 0..4 {
+        half.push_step(step(&full, t)).unwrap();
+    }
+    half.last_values = full.last_values.clone();
+    assert_refused(ppo.update(&half, 0.0), "expected 80 values, got 40");
+    for t in 4..8 {
+        half.push_step(step(&full, t)).unwrap();
+    }
+    assert_eq!(half, full);
+    assert_refused(half.push_step(step(&full, 0)), "already holds its 8 steps");
     // Rewards so large that the gradient overflows: refused, and the learner is unchanged.
     let mut huge = collect(&ppo, 2, 8, 1);
     huge.rewards.iter_mut().for_each(|r| *r = 3e38);
@@ -886,7 +907,7 @@ fn ppo_learns_to_move_a_point_mass_to_zero() {
     let mut age = vec![0usize; envs];
     let updates = 25;
     for u in 0..updates {
-        let mut r = Rollout::new(envs, steps, 1, 1);
+        let mut r = Rollout::zeroed(envs, steps, 1, 1);
         for t in 0..steps {
             let (a, lp, v) = ppo.act(&x, envs, &mut rng).unwrap();
             let sent = ppo.env_actions(&a);
