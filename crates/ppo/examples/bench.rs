@@ -32,7 +32,22 @@ fn rollout(ppo: &Ppo, envs: usize, steps: usize, rng: &mut ChaCha8Rng) -> Rollou
     r
 }
 
-fn time_updates(threads: usize, updates: usize, batch: &Rollout) -> f64 {
+/// CPU seconds this process has used (user + system), from /proc (Linux; 100 ticks a second).
+fn cpu_seconds() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let after_name = stat.rsplit(')').next().unwrap_or("");
+    let fields: Vec<&str> = after_name.split_whitespace().collect();
+    let tick = |i: usize| {
+        fields
+            .get(i)
+            .and_then(|f| f.parse::<f64>().ok())
+            .unwrap_or(0.0)
+    };
+    (tick(11) + tick(12)) / 100.0
+}
+
+/// Wall and CPU seconds per update.
+fn time_updates(threads: usize, updates: usize, batch: &Rollout) -> (f64, f64) {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
@@ -40,11 +55,12 @@ fn time_updates(threads: usize, updates: usize, batch: &Rollout) -> f64 {
     pool.install(|| {
         let mut ppo = Ppo::new(OBS, ACT, PpoConfig::default(), 1).expect("ppo");
         ppo.update(batch, 0.0).expect("warm-up update");
-        let start = Instant::now();
+        let (start, cpu) = (Instant::now(), cpu_seconds());
         for _ in 0..updates {
             ppo.update(batch, 0.0).expect("update");
         }
-        start.elapsed().as_secs_f64() / updates as f64
+        let n = updates as f64;
+        (start.elapsed().as_secs_f64() / n, (cpu_seconds() - cpu) / n)
     })
 }
 
@@ -91,14 +107,18 @@ fn main() {
         cfg.critic_hidden
     );
     if let Some(threads) = only {
-        let t = time_updates(threads, updates, &batch);
-        println!("  {threads} thread(s): {t:.3} s");
+        let (t, cpu) = time_updates(threads, updates, &batch);
+        println!("  {threads} thread(s): {t:.3} s wall, {cpu:.3} s cpu");
         return;
     }
-    let t1 = time_updates(1, updates, &batch);
-    println!("  1 thread : {t1:.3} s");
-    let t2 = time_updates(2, updates, &batch);
-    println!("  2 threads: {t2:.3} s  (speed-up {:.2})", t1 / t2);
+    // CPU time shows the work itself; wall time also the machine's other load.
+    let (t1, c1) = time_updates(1, updates, &batch);
+    println!("  1 thread : {t1:.3} s wall, {c1:.3} s cpu");
+    let (t2, c2) = time_updates(2, updates, &batch);
+    println!(
+        "  2 threads: {t2:.3} s wall, {c2:.3} s cpu  (wall speed-up {:.2})",
+        t1 / t2
+    );
 
     let dir = std::env::temp_dir().join(format!("astrodog-ppo-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
