@@ -58,20 +58,21 @@ impl Playback {
         self.state.lock().unwrap_or_else(|e| e.into_inner())
     }
 
-    /// Changes the state and wakes the simulation thread; returns the new state.
-    pub fn update(&self, f: impl FnOnce(&mut PlayState)) -> PlayState {
+    /// Changes the state, calls `announce` with the new state before the simulation
+    /// thread can act on it (so a viewer hears of a change before its effect), then
+    /// wakes the thread.
+    pub fn update(&self, f: impl FnOnce(&mut PlayState), announce: impl FnOnce(&PlayState)) {
         let mut g = self.lock();
         f(&mut g);
         g.epoch += 1;
-        let s = *g;
+        announce(&g);
         drop(g);
         self.changed.notify_all();
-        s
     }
 
     /// Ends the episode.
     pub fn cancel(&self) {
-        self.update(|s| s.cancelled = true);
+        self.update(|s| s.cancelled = true, |_| {});
     }
 
     /// The state now.

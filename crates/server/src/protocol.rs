@@ -204,10 +204,11 @@ pub fn frame_message(
     attitude_error_deg: [f64; 3],
     record: &FrameRecord<'_>,
 ) -> String {
+    // serde_json writes a non-finite number as null, so the message stays JSON
     let body = serde_json::to_string(record).unwrap_or_else(|_| "null".into());
-    let [r, p, y] = attitude_error_deg;
+    let err = serde_json::to_string(&attitude_error_deg).unwrap_or_else(|_| "null".into());
     format!(
-        r#"{{"type":"frame","episode":{episode},"seq":{seq},"attitude_error_deg":[{r},{p},{y}],"frame":{body}}}"#
+        r#"{{"type":"frame","episode":{episode},"seq":{seq},"attitude_error_deg":{err},"frame":{body}}}"#
     )
 }
 

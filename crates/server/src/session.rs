@@ -188,15 +188,17 @@ impl Session {
                 "no episode: send a start message first",
             ));
         };
-        let s = c.playback.update(f);
-        self.outbox.push_control(
-            ServerMessage::State {
-                episode: c.id,
-                paused: s.paused,
-                speed: s.speed,
-            }
-            .to_text(),
-        );
+        let outbox = &self.outbox;
+        c.playback.update(f, |s| {
+            outbox.push_control(
+                ServerMessage::State {
+                    episode: c.id,
+                    paused: s.paused,
+                    speed: s.speed,
+                }
+                .to_text(),
+            )
+        });
     }
 
     fn handle(&mut self, msg: ClientMessage) {

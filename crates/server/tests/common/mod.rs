@@ -198,9 +198,15 @@ impl Viewer {
         let mut req = req;
         req["type"] = json!("start");
         self.send(req).await;
-        let m = self.recv().await;
-        assert_eq!(m["type"], "episode", "{m}");
-        m
+        loop {
+            let m = self.recv().await;
+            match m["type"].as_str() {
+                Some("episode") => return m,
+                // the end of the previous episode may still be on its way
+                Some("frame" | "state" | "end") => continue,
+                _ => panic!("expected an episode, got {m}"),
+            }
+        }
     }
 }
 
