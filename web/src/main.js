@@ -466,6 +466,7 @@ window.astrodog = {
       episode: app.episode ? app.episode.info.episode : null,
       framesReceived: app.framesReceived,
       framesInEpisode: app.episode ? app.episode.frames.length : 0,
+      droppedInEpisode: app.episode ? app.episode.dropped : 0,
       ended: app.episode ? app.episode.ended : false,
       t: app.latest ? app.latest.t : null,
       pitch: app.latest ? app.latest.euler_deg[1] : null,
