@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use anyhow::{bail, Context, Result};
+use anyhow::Result;
 use clap::{Parser, Subcommand};
 
 use astrodog_env::{
@@ -12,6 +12,7 @@ use astrodog_env::{
 use astrodog_sim::{Fidelity, Robot, Scenario, Script, Sim};
 
 mod bench;
+mod learn;
 mod serve;
 
 /// astrodog: a quadruped that rights itself in mid-air on an asteroid.
@@ -57,6 +58,10 @@ enum Command {
         #[arg(long, default_value_t = 8.0)]
         seconds: f64,
     },
+    /// Train a policy with PPO.
+    Train(learn::TrainArgs),
+    /// Evaluate a policy on a scenario or an evaluation set.
+    Eval(learn::EvalArgs),
     /// Serve the browser visualiser: watch and steer maneuvers live in a browser.
     Serve(serve::ServeArgs),
 }
@@ -69,22 +74,16 @@ fn load_robot(path: &PathBuf) -> Result<Robot> {
     Ok(Robot::from_file(path)?)
 }
 
-/// Checks a policy file. Trained policies arrive with the learning loop; until then a
-/// file is read and its safetensors header checked, and a clear error says what is missing.
-fn load_policy(spec: &str, robot: &Robot) -> Result<Box<dyn Controller>> {
+/// The zero policy, or a trained policy file checked against the robot and scenario.
+fn load_policy(spec: &str, robot: &Robot, scenario: &Scenario) -> Result<Box<dyn Controller>> {
     if spec == "zero" {
         return Ok(Box::new(ZeroPolicy::new(robot)));
     }
-    let bytes = std::fs::read(spec).with_context(|| format!("cannot read policy {spec}"))?;
-    let header_ok = bytes.len() >= 8 && {
-        let n = u64::from_le_bytes(bytes[..8].try_into().expect("8 bytes")) as usize;
-        n <= bytes.len() - 8
-            && serde_json::from_slice::<serde_json::Value>(&bytes[8..8 + n]).is_ok()
-    };
-    if !header_ok {
-        bail!("corrupt policy {spec}: not a safetensors file");
-    }
-    bail!("policy {spec}: trained policies are not supported by this build yet (use --policy zero or --script)")
+    Ok(Box::new(astrodog_train::PolicyController::load(
+        std::path::Path::new(spec),
+        robot,
+        scenario,
+    )?))
 }
 
 fn run(
@@ -105,7 +104,7 @@ fn run(
             init.joints,
             path.display().to_string(),
         )),
-        (None, Some(p)) => load_policy(p, &robot)?,
+        (None, Some(p)) => load_policy(p, &robot, &sc)?,
         (None, None) => Box::new(ZeroPolicy::new(&robot)),
     };
     let sim = Sim::new(robot, sc.sim_config(fidelity), &init)?;
@@ -147,6 +146,12 @@ fn main() -> ExitCode {
             seconds,
         } => load_robot(&urdf).and_then(|r| bench::run(r, json, seconds)),
         Command::Serve(args) => serve::run(args),
+        Command::Train(args) => {
+            load_robot(&PathBuf::from("urdf/a1.urdf")).and_then(|r| learn::train_cmd(args, r))
+        }
+        Command::Eval(args) => {
+            load_robot(&PathBuf::from("urdf/a1.urdf")).and_then(|r| learn::eval_cmd(args, r))
+        }
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,152 @@
+//! Training configs (TOML): the task, the reward, PPO's hyperparameters and the run.
+//! The one source of a training run's settings.
+
+use std::path::{Path, PathBuf};
+
+use astrodog_env::{RewardConfig, TaskConfig};
+use astrodog_ppo::PpoConfig;
+use astrodog_sim::Scenario;
+use serde::{Deserialize, Serialize};
+
+use crate::TrainError;
+
+/// The `[run]` section.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunConfig {
+    /// Environment steps to train for.
+    pub total_steps: u64,
+    /// Steps per PPO update (the seed's batch, 48,000).
+    #[serde(default = "default_batch")]
+    pub batch_steps: usize,
+    /// Parallel environments; each runs `batch_steps / envs` steps per update,
+    /// starting fresh episodes at every update.
+    pub envs: usize,
+    /// Worker threads for rollouts (0: every core).
+    #[serde(default)]
+    pub threads: usize,
+    /// Seed of everything random.
+    #[serde(default)]
+    pub seed: u64,
+    /// Updates between checkpoints.
+    #[serde(default = "default_checkpoint_every")]
+    pub checkpoint_every: usize,
+    /// An episode counts as a success when every axis ends within this (deg).
+    #[serde(default = "default_tolerance")]
+    pub success_tolerance_deg: f64,
+    /// Rewards are multiplied by this before PPO sees them (a positive scale leaves the
+    /// optimal policy unchanged); default `1 - gamma`, so that returns, and the value
+    /// targets, are of the order of one step's reward instead of 1/(1 - gamma) times it.
+    #[serde(default)]
+    pub reward_scale: Option<f64>,
+}
+
+fn default_batch() -> usize {
+    48_000
+}
+fn default_checkpoint_every() -> usize {
+    5
+}
+fn default_tolerance() -> f64 {
+    10.0
+}
+
+/// A whole training config.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    /// What episodes start from.
+    pub task: TaskConfig,
+    /// Reward weights.
+    #[serde(default)]
+    pub reward: RewardConfig,
+    /// PPO hyperparameters.
+    #[serde(default)]
+    pub ppo: PpoConfig,
+    /// The run.
+    pub run: RunConfig,
+}
+
+/// A config read from a file, checked, with its scenario loaded.
+#[derive(Clone, Debug)]
+pub struct LoadedConfig {
+    /// The config.
+    pub config: TrainConfig,
+    /// Its text as written (stored in checkpoints and policies).
+    pub text: String,
+    /// The task's base scenario.
+    pub scenario: Scenario,
+    /// Where it was read from.
+    pub path: PathBuf,
+}
+
+impl TrainConfig {
+    /// Reads and validates a config; nothing else starts before this succeeds.
+    pub fn load(path: &Path) -> Result<LoadedConfig, TrainError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| TrainError::Config(format!("cannot read {}: {e}", path.display())))?;
+        let config: TrainConfig = toml::from_str(&text).map_err(|e| {
+            TrainError::Config(format!(
+                "{}: {}",
+                path.display(),
+                e.to_string().replace('\n', " ")
+            ))
+        })?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        let scenario = config
+            .validate(base)
+            .map_err(|e| TrainError::Config(format!("{}: {e}", path.display())))?;
+        Ok(LoadedConfig {
+            config,
+            text,
+            scenario,
+            path: path.to_path_buf(),
+        })
+    }
+
+    /// Checks every value.
+    pub fn validate(&self, base: &Path) -> Result<Scenario, String> {
+        let scenario = self.task.validate(base).map_err(|e| e.to_string())?;
+        self.ppo.validate().map_err(|e| e.to_string())?;
+        let r = &self.run;
+        if r.envs == 0 || r.batch_steps == 0 || r.batch_steps % r.envs != 0 {
+            return Err(format!(
+                "run: batch_steps ({}) must be a positive multiple of envs ({})",
+                r.batch_steps, r.envs
+            ));
+        }
+        if r.total_steps == 0 || r.checkpoint_every == 0 {
+            return Err("run: total_steps and checkpoint_every must be positive".into());
+        }
+        if !(r.success_tolerance_deg.is_finite() && r.success_tolerance_deg > 0.0) {
+            return Err("run: success_tolerance_deg must be positive".into());
+        }
+        if let Some(x) = r.reward_scale {
+            if !(x.is_finite() && x > 0.0) {
+                return Err("run: reward_scale must be positive".into());
+            }
+        }
+        if r.threads > 256 {
+            return Err("run: threads must be at most 256".into());
+        }
+        let w = &self.reward.attitude_weights;
+        if !w
+            .iter()
+            .chain([&self.reward.self_collision, &self.reward.motor_reversal])
+            .all(|x| x.is_finite())
+        {
+            return Err("reward: weights must be finite".into());
+        }
+        Ok(scenario)
+    }
+
+    /// The scale applied to rewards for PPO.
+    pub fn reward_scale(&self) -> f64 {
+        self.run.reward_scale.unwrap_or(1.0 - self.ppo.gamma)
+    }
+
+    /// Steps each environment runs per update.
+    pub fn steps_per_env(&self) -> usize {
+        self.run.batch_steps / self.run.envs
+    }
+}

@@ -1,0 +1,42 @@
+//! astrodog-train: the learning loop around astrodog-ppo.
+//!
+//! - [`TrainConfig`]: the TOML training config, refused whole if any value is bad.
+//! - [`rollout`]: rollouts on every core, bit-identical for a seed and thread count.
+//! - [`train`]: the loop with metrics, atomic checkpoints, exact resume and policy export.
+//! - [`PolicyController`]: a policy file as a controller for the runner.
+
+mod config;
+pub mod plot;
+mod policy;
+pub mod rollout;
+mod trainer;
+
+pub use config::{LoadedConfig, RunConfig, TrainConfig};
+pub use policy::PolicyController;
+pub use trainer::{
+    checkpoint_path, metrics_path, policy_metadata, policy_path, read_metrics, train, TrainOptions,
+    TrainSummary, UpdateRecord, POLICY_FORMAT,
+};
+
+/// Everything that can go wrong in training or loading a policy; one line each.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    /// The training config is unreadable or invalid.
+    #[error("invalid training config: {0}")]
+    Config(String),
+    /// A checkpoint is missing, damaged or from another config.
+    #[error("checkpoint: {0}")]
+    Checkpoint(String),
+    /// A policy file is missing, damaged or does not fit.
+    #[error("policy {0}")]
+    Policy(String),
+    /// The simulator refused something.
+    #[error("simulation: {0}")]
+    Sim(String),
+    /// PPO failed.
+    #[error("ppo: {0}")]
+    Ppo(String),
+    /// A file could not be written.
+    #[error("i/o: {0}")]
+    Io(String),
+}

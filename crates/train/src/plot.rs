@@ -1,0 +1,149 @@
+//! Pictures (PNG): the training curve of a run, and attitude against time of maneuvers.
+
+use std::path::Path;
+use std::sync::Once;
+
+use plotters::prelude::*;
+use plotters::style::{register_font, FontStyle};
+
+use crate::trainer::UpdateRecord;
+use crate::TrainError;
+
+fn fonts() {
+    static ONCE: Once = Once::new();
+    // the font is compiled in (dejavu), so pictures need nothing installed
+    ONCE.call_once(|| {
+        let _ = register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular());
+    });
+}
+
+fn err(e: impl std::fmt::Display) -> TrainError {
+    TrainError::Io(format!("plot: {e}"))
+}
+
+/// Mean return and success rate against training steps.
+pub fn training_curve(
+    records: &[UpdateRecord],
+    title: &str,
+    path: &Path,
+) -> Result<(), TrainError> {
+    fonts();
+    let root = BitMapBackend::new(path, (1000, 560)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let (upper, lower) = root.split_vertically(280);
+    let max_steps = records.iter().map(|r| r.steps).max().unwrap_or(1) as f64 / 1e6;
+    let (lo, hi) = records.iter().fold((f64::MAX, f64::MIN), |(a, b), r| {
+        (a.min(r.mean_return), b.max(r.mean_return))
+    });
+    let (lo, hi) = if lo < hi { (lo, hi) } else { (0.0, 1.0) };
+    let mut chart = ChartBuilder::on(&upper)
+        .caption(format!("{title}: mean episode return"), ("sans-serif", 20))
+        .margin(10)
+        .x_label_area_size(30)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..max_steps.max(1e-6), lo..hi + (hi - lo) * 0.05)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("steps (millions)")
+        .draw()
+        .map_err(err)?;
+    chart
+        .draw_series(LineSeries::new(
+            records
+                .iter()
+                .map(|r| (r.steps as f64 / 1e6, r.mean_return)),
+            &BLUE,
+        ))
+        .map_err(err)?;
+    let mut chart = ChartBuilder::on(&lower)
+        .caption(
+            "success rate (every axis within tolerance at the end)",
+            ("sans-serif", 20),
+        )
+        .margin(10)
+        .x_label_area_size(30)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..max_steps.max(1e-6), 0.0..1.0)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("steps (millions)")
+        .draw()
+        .map_err(err)?;
+    chart
+        .draw_series(LineSeries::new(
+            records
+                .iter()
+                .map(|r| (r.steps as f64 / 1e6, r.success_rate)),
+            &RED,
+        ))
+        .map_err(err)?;
+    root.present().map_err(err)
+}
+
+/// One curve of an attitude plot: a label and `(t, angle deg)` points.
+pub type Curve = (String, Vec<(f64, f64)>);
+
+/// Angle against time for several runs, with a tolerance band around `target`.
+pub fn attitude_plot(
+    curves: &[Curve],
+    title: &str,
+    y_label: &str,
+    target: f64,
+    tolerance: f64,
+    path: &Path,
+) -> Result<(), TrainError> {
+    fonts();
+    let root = BitMapBackend::new(path, (900, 500)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let t_max = curves
+        .iter()
+        .flat_map(|c| c.1.iter().map(|p| p.0))
+        .fold(1e-6, f64::max);
+    let (lo, hi) = curves
+        .iter()
+        .flat_map(|c| c.1.iter().map(|p| p.1))
+        .fold((target - tolerance, target + tolerance), |(a, b), y| {
+            (a.min(y), b.max(y))
+        });
+    let pad = (hi - lo) * 0.05 + 1.0;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(35)
+        .y_label_area_size(55)
+        .build_cartesian_2d(0.0..t_max, lo - pad..hi + pad)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("t (s)")
+        .y_desc(y_label)
+        .draw()
+        .map_err(err)?;
+    chart
+        .draw_series(std::iter::once(Rectangle::new(
+            [(0.0, target - tolerance), (t_max, target + tolerance)],
+            RGBColor(200, 230, 200).filled(),
+        )))
+        .map_err(err)?;
+    for (i, (label, pts)) in curves.iter().enumerate() {
+        let color = Palette99::pick(i).to_rgba();
+        chart
+            .draw_series(LineSeries::new(pts.iter().copied(), color.stroke_width(2)))
+            .map_err(err)?
+            .label(label.as_str())
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 16, y)], color.stroke_width(2))
+            });
+    }
+    if curves.len() <= 16 {
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(err)?;
+    }
+    root.present().map_err(err)
+}

@@ -1,0 +1,226 @@
+//! Rollouts on every core. The environments are split into one fixed group per worker;
+//! each worker steps its group with batched inference (one forward pass per control
+//! step for all its environments) and its own seeded random stream, so the same seed
+//! and thread count give bit-identical rollouts.
+
+use std::time::Instant;
+
+use astrodog_env::{observation_len, MdpEnv};
+use astrodog_ppo::{Ppo, Rollout};
+use astrodog_sim::{Robot, Scenario, NUM_JOINTS};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+
+use crate::config::TrainConfig;
+use crate::TrainError;
+
+/// What a rollout measured besides its transitions.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RolloutStats {
+    /// Episodes that ended (by time limit or blow-up) during the rollout.
+    pub episodes: usize,
+    /// Sum of their returns.
+    pub return_sum: f64,
+    /// How many of them ended within the success tolerance on every axis.
+    pub successes: usize,
+    /// Sum of their final worst-axis attitude errors (deg).
+    pub final_error_sum: f64,
+    /// Episodes cut short by a physics blow-up.
+    pub blowups: usize,
+    /// Seconds the workers spent stepping physics, summed over workers.
+    pub physics_s: f64,
+    /// Seconds the workers spent in inference, summed over workers.
+    pub inference_s: f64,
+    /// Wall seconds of the rollout.
+    pub wall_s: f64,
+}
+
+impl RolloutStats {
+    fn merge(&mut self, o: &RolloutStats) {
+        self.episodes += o.episodes;
+        self.return_sum += o.return_sum;
+        self.successes += o.successes;
+        self.final_error_sum += o.final_error_sum;
+        self.blowups += o.blowups;
+        self.physics_s += o.physics_s;
+        self.inference_s += o.inference_s;
+    }
+}
+
+/// A deterministic seed for (run seed, update, stream).
+pub fn stream_seed(seed: u64, update: u64, stream: u64) -> u64 {
+    // splitmix64 of the three, so neighbouring updates and workers are unrelated
+    let mut z = seed
+        ^ update.wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        ^ stream.wrapping_mul(0xD1B5_4A32_D192_ED03);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// One worker's share of a rollout, time-major over its own environments.
+struct Part {
+    envs: usize,
+    obs: Vec<f32>,
+    actions: Vec<f32>,
+    log_probs: Vec<f32>,
+    values: Vec<f32>,
+    rewards: Vec<f32>,
+    dones: Vec<bool>,
+    bootstrap: Vec<f32>,
+    last_values: Vec<f32>,
+    stats: RolloutStats,
+}
+
+/// Collects one batch: every environment starts a fresh episode drawn for this
+/// update and runs `steps_per_env` steps, resetting when an episode ends.
+pub fn collect(
+    ppo: &Ppo,
+    robot: &Robot,
+    scenario: &Scenario,
+    cfg: &TrainConfig,
+    update: u64,
+    pool: &rayon::ThreadPool,
+) -> Result<(Rollout, RolloutStats), TrainError> {
+    let start = Instant::now();
+    let n_envs = cfg.run.envs;
+    let workers = pool.current_num_threads().min(n_envs).max(1);
+    // fixed contiguous groups: worker w owns envs [bounds[w], bounds[w+1])
+    let bounds: Vec<usize> = (0..=workers).map(|w| w * n_envs / workers).collect();
+    let steps = cfg.steps_per_env();
+    let parts: Vec<Result<Part, TrainError>> = pool.install(|| {
+        (0..workers)
+            .into_par_iter()
+            .map(|w| {
+                run_part(
+                    ppo,
+                    robot,
+                    scenario,
+                    cfg,
+                    update,
+                    w as u64,
+                    bounds[w],
+                    bounds[w + 1],
+                    steps,
+                )
+            })
+            .collect()
+    });
+    let parts: Vec<Part> = parts.into_iter().collect::<Result<_, _>>()?;
+    let obs_dim = observation_len(cfg.task.attitude_encoding);
+    let mut rollout = Rollout::new(n_envs, steps, obs_dim, NUM_JOINTS);
+    let mut stats = RolloutStats::default();
+    // interleave the workers' time-major parts into one time-major rollout
+    for t in 0..steps {
+        for p in &parts {
+            let (a, b) = (t * p.envs, (t + 1) * p.envs);
+            rollout
+                .obs
+                .extend_from_slice(&p.obs[a * obs_dim..b * obs_dim]);
+            rollout
+                .actions
+                .extend_from_slice(&p.actions[a * NUM_JOINTS..b * NUM_JOINTS]);
+            rollout.log_probs.extend_from_slice(&p.log_probs[a..b]);
+            rollout.values.extend_from_slice(&p.values[a..b]);
+            rollout.rewards.extend_from_slice(&p.rewards[a..b]);
+            rollout.dones.extend_from_slice(&p.dones[a..b]);
+            rollout.bootstrap.extend_from_slice(&p.bootstrap[a..b]);
+        }
+    }
+    for p in &parts {
+        rollout.last_values.extend_from_slice(&p.last_values);
+        stats.merge(&p.stats);
+    }
+    stats.wall_s = start.elapsed().as_secs_f64();
+    Ok((rollout, stats))
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_part(
+    ppo: &Ppo,
+    robot: &Robot,
+    scenario: &Scenario,
+    cfg: &TrainConfig,
+    update: u64,
+    worker: u64,
+    first: usize,
+    end: usize,
+    steps: usize,
+) -> Result<Part, TrainError> {
+    let n = end - first;
+    let obs_dim = observation_len(cfg.task.attitude_encoding);
+    let mut rng = ChaCha8Rng::seed_from_u64(stream_seed(cfg.run.seed, update, worker));
+    let mut envs: Vec<MdpEnv> = (first..end)
+        .map(|_| MdpEnv::new(robot, scenario, &cfg.task, &cfg.reward, &mut rng))
+        .collect::<Result<_, _>>()
+        .map_err(|e| TrainError::Sim(e.to_string()))?;
+    let mut part = Part {
+        envs: n,
+        obs: Vec::with_capacity(steps * n * obs_dim),
+        actions: Vec::with_capacity(steps * n * NUM_JOINTS),
+        log_probs: Vec::with_capacity(steps * n),
+        values: Vec::with_capacity(steps * n),
+        rewards: Vec::with_capacity(steps * n),
+        dones: Vec::with_capacity(steps * n),
+        bootstrap: Vec::with_capacity(steps * n),
+        last_values: Vec::new(),
+        stats: RolloutStats::default(),
+    };
+    let mut returns = vec![0.0f64; n];
+    let scale = cfg.reward_scale() as f32;
+    let mut obs = vec![0.0f32; n * obs_dim];
+    let mut next_obs = vec![0.0f32; obs_dim];
+    for _ in 0..steps {
+        for (i, env) in envs.iter().enumerate() {
+            env.observe(&mut obs[i * obs_dim..(i + 1) * obs_dim]);
+        }
+        let t0 = Instant::now();
+        let (actions, log_probs, values) = ppo
+            .act(&obs, n, &mut rng)
+            .map_err(|e| TrainError::Ppo(e.to_string()))?;
+        part.stats.inference_s += t0.elapsed().as_secs_f64();
+        part.obs.extend_from_slice(&obs);
+        part.actions.extend_from_slice(&actions);
+        part.log_probs.extend_from_slice(&log_probs);
+        part.values.extend_from_slice(&values);
+        for (i, env) in envs.iter_mut().enumerate() {
+            let t1 = Instant::now();
+            let out = env.step(&actions[i * NUM_JOINTS..(i + 1) * NUM_JOINTS]);
+            part.stats.physics_s += t1.elapsed().as_secs_f64();
+            returns[i] += out.reward.total;
+            part.rewards.push(out.reward.total as f32 * scale);
+            part.dones.push(out.done);
+            let mut boot = 0.0;
+            if out.done {
+                if out.truncated {
+                    env.observe(&mut next_obs);
+                    boot = ppo
+                        .values(&next_obs, 1)
+                        .map_err(|e| TrainError::Ppo(e.to_string()))?[0];
+                }
+                let err = env.attitude_error_deg();
+                let worst = err.iter().map(|x| x.abs()).fold(0.0, f64::max);
+                let s = &mut part.stats;
+                s.episodes += 1;
+                s.return_sum += returns[i];
+                s.final_error_sum += worst;
+                s.successes += usize::from(!out.blew_up && worst <= cfg.run.success_tolerance_deg);
+                s.blowups += usize::from(out.blew_up);
+                returns[i] = 0.0;
+                let t2 = Instant::now();
+                env.reset(&mut rng)
+                    .map_err(|e| TrainError::Sim(e.to_string()))?;
+                part.stats.physics_s += t2.elapsed().as_secs_f64();
+            }
+            part.bootstrap.push(boot);
+        }
+    }
+    for (i, env) in envs.iter().enumerate() {
+        env.observe(&mut obs[i * obs_dim..(i + 1) * obs_dim]);
+    }
+    part.last_values = ppo
+        .values(&obs, n)
+        .map_err(|e| TrainError::Ppo(e.to_string()))?;
+    Ok(part)
+}

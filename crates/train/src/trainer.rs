@@ -1,0 +1,391 @@
+//! The training loop: rollouts, PPO updates, metrics, checkpoints, resume, policy export.
+
+use std::collections::BTreeMap;
+use std::fs::OpenOptions;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+use astrodog_env::{observation_layout, observation_len};
+use astrodog_ppo::Ppo;
+use astrodog_sim::{Robot, JOINT_NAMES, NUM_JOINTS};
+use serde::{Deserialize, Serialize};
+
+use crate::config::{LoadedConfig, TrainConfig};
+use crate::rollout::{collect, stream_seed};
+use crate::TrainError;
+
+/// Format tag of policy files (written and checked by astrodog-ppo).
+pub use astrodog_ppo::POLICY_FORMAT;
+
+/// How `train` was asked to run.
+#[derive(Clone, Debug)]
+pub struct TrainOptions {
+    /// Training config file.
+    pub config: PathBuf,
+    /// Overrides the config's total steps.
+    pub steps: Option<u64>,
+    /// Output directory: checkpoint, metrics, policy, curve.
+    pub out: PathBuf,
+    /// Continue from the checkpoint in `out`.
+    pub resume: bool,
+}
+
+/// One update's record, as appended to `metrics.csv`.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct UpdateRecord {
+    /// Update index (1-based).
+    pub update: u64,
+    /// Environment steps so far.
+    pub steps: u64,
+    /// Training wall time so far, over every sitting (s).
+    pub wall_s: f64,
+    /// Environment steps per second of this update's rollout.
+    pub rollout_steps_per_s: f64,
+    /// Episodes finished in this update's rollout.
+    pub episodes: usize,
+    /// Their mean return.
+    pub mean_return: f64,
+    /// Their success rate (every axis within the tolerance at the end).
+    pub success_rate: f64,
+    /// Their mean final worst-axis error (deg).
+    pub mean_final_error_deg: f64,
+    /// Episodes cut short by a physics blow-up.
+    pub blowups: usize,
+    /// PPO: clipped surrogate loss.
+    pub policy_loss: f64,
+    /// PPO: value loss.
+    pub value_loss: f64,
+    /// PPO: policy entropy.
+    pub entropy: f64,
+    /// PPO: approximate KL divergence.
+    pub approx_kl: f64,
+    /// PPO: fraction of clipped ratios.
+    pub clip_fraction: f64,
+    /// PPO: learning rate.
+    pub learning_rate: f64,
+    /// PPO: gradient norm before clipping.
+    pub grad_norm: f64,
+    /// PPO: explained variance of the value function.
+    pub explained_variance: f64,
+    /// Rollout wall time (s).
+    pub rollout_s: f64,
+    /// Update wall time (s).
+    pub update_s: f64,
+    /// Share of this update's wall time the workers spent stepping physics.
+    pub physics_share: f64,
+}
+
+/// What the checkpoint stores beside PPO's own state.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+struct Progress {
+    config_text: String,
+    update: u64,
+    steps: u64,
+    wall_s: f64,
+}
+
+/// The outcome of a sitting.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrainSummary {
+    /// Steps trained in total.
+    pub steps: u64,
+    /// Updates in total.
+    pub updates: u64,
+    /// Wall time over every sitting (s).
+    pub wall_s: f64,
+    /// The last update's record.
+    pub last: Option<UpdateRecord>,
+    /// Stopped by the stop flag before the target steps.
+    pub interrupted: bool,
+    /// Where the policy was written.
+    pub policy: PathBuf,
+}
+
+/// Paths inside a run directory.
+pub fn checkpoint_path(out: &Path) -> PathBuf {
+    out.join("checkpoint.safetensors")
+}
+/// The metrics file of a run directory.
+pub fn metrics_path(out: &Path) -> PathBuf {
+    out.join("metrics.csv")
+}
+/// The exported policy of a run directory.
+pub fn policy_path(out: &Path) -> PathBuf {
+    out.join("policy.safetensors")
+}
+
+const CSV_HEADER: &str = "update,steps,wall_s,rollout_steps_per_s,episodes,mean_return,success_rate,mean_final_error_deg,blowups,policy_loss,value_loss,entropy,approx_kl,clip_fraction,learning_rate,grad_norm,explained_variance,rollout_s,update_s,physics_share";
+
+impl UpdateRecord {
+    fn csv(&self) -> String {
+        format!(
+            "{},{},{:.3},{:.1},{},{:.4},{:.4},{:.3},{},{:.6},{:.6},{:.5},{:.6},{:.4},{:.3e},{:.4},{:.4},{:.3},{:.3},{:.3}",
+            self.update,
+            self.steps,
+            self.wall_s,
+            self.rollout_steps_per_s,
+            self.episodes,
+            self.mean_return,
+            self.success_rate,
+            self.mean_final_error_deg,
+            self.blowups,
+            self.policy_loss,
+            self.value_loss,
+            self.entropy,
+            self.approx_kl,
+            self.clip_fraction,
+            self.learning_rate,
+            self.grad_norm,
+            self.explained_variance,
+            self.rollout_s,
+            self.update_s,
+            self.physics_share
+        )
+    }
+
+    /// Parses a `metrics.csv` row.
+    pub fn from_csv(line: &str) -> Option<Self> {
+        let f: Vec<&str> = line.split(',').collect();
+        if f.len() != 20 {
+            return None;
+        }
+        let p = |i: usize| f[i].parse::<f64>().ok();
+        Some(Self {
+            update: f[0].parse().ok()?,
+            steps: f[1].parse().ok()?,
+            wall_s: p(2)?,
+            rollout_steps_per_s: p(3)?,
+            episodes: f[4].parse().ok()?,
+            mean_return: p(5)?,
+            success_rate: p(6)?,
+            mean_final_error_deg: p(7)?,
+            blowups: f[8].parse().ok()?,
+            policy_loss: p(9)?,
+            value_loss: p(10)?,
+            entropy: p(11)?,
+            approx_kl: p(12)?,
+            clip_fraction: p(13)?,
+            learning_rate: p(14)?,
+            grad_norm: p(15)?,
+            explained_variance: p(16)?,
+            rollout_s: p(17)?,
+            update_s: p(18)?,
+            physics_share: p(19)?,
+        })
+    }
+}
+
+/// Reads a run's metrics.
+pub fn read_metrics(out: &Path) -> Vec<UpdateRecord> {
+    std::fs::read_to_string(metrics_path(out))
+        .map(|t| {
+            t.lines()
+                .skip(1)
+                .filter_map(UpdateRecord::from_csv)
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// The metadata every policy file carries.
+pub fn policy_metadata(
+    robot: &Robot,
+    loaded: &LoadedConfig,
+    steps: u64,
+    wall_s: f64,
+) -> BTreeMap<String, String> {
+    let cfg = &loaded.config;
+    let enc = cfg.task.attitude_encoding;
+    BTreeMap::from([
+        ("observation_dim".into(), observation_len(enc).to_string()),
+        ("observation_layout".into(), observation_layout(enc)),
+        ("attitude_encoding".into(), enc.name().into()),
+        ("action_dim".into(), NUM_JOINTS.to_string()),
+        ("action_layout".into(), "12 joint targets normalised to the URDF ranges: -1 lower, 0 middle, +1 upper; clipped to [-1, 1]".into()),
+        ("joint_names".into(), JOINT_NAMES.join(",")),
+        ("joint_ranges".into(), robot.limits.iter().map(|l| format!("{}:{}", l.lower, l.upper)).collect::<Vec<_>>().join(",")),
+        ("control_hz".into(), loaded.scenario.control_hz.to_string()),
+        ("planar".into(), loaded.scenario.planar.to_string()),
+        ("training_config".into(), loaded.text.clone()),
+        ("training_steps".into(), steps.to_string()),
+        ("training_wall_s".into(), format!("{wall_s:.1}")),
+    ])
+}
+
+/// Trains, calling `on_update` after every update; stops cleanly (checkpoint saved)
+/// when `stop` is raised.
+pub fn train(
+    opts: &TrainOptions,
+    robot: &Robot,
+    stop: &AtomicBool,
+    on_update: &mut dyn FnMut(&UpdateRecord, u64),
+) -> Result<TrainSummary, TrainError> {
+    let loaded = TrainConfig::load(&opts.config)?;
+    let cfg = &loaded.config;
+    let total = opts.steps.unwrap_or(cfg.run.total_steps);
+    if total == 0 {
+        return Err(TrainError::Config("--steps must be positive".into()));
+    }
+    std::fs::create_dir_all(&opts.out)
+        .map_err(|e| TrainError::Io(format!("cannot create {}: {e}", opts.out.display())))?;
+    let ckpt = checkpoint_path(&opts.out);
+    let obs_dim = observation_len(cfg.task.attitude_encoding);
+    let (mut ppo, mut progress) = if opts.resume {
+        if !ckpt.exists() {
+            return Err(TrainError::Checkpoint(format!(
+                "--resume: no checkpoint at {}",
+                ckpt.display()
+            )));
+        }
+        let (ppo, extra) = Ppo::load_checkpoint(&ckpt, &cfg.ppo)
+            .map_err(|e| TrainError::Checkpoint(e.to_string()))?;
+        let progress: Progress = serde_json::from_value(extra)
+            .map_err(|e| TrainError::Checkpoint(format!("{}: {e}", ckpt.display())))?;
+        if progress.config_text != loaded.text {
+            return Err(TrainError::Checkpoint(format!(
+                "{} was written by another training config; refusing to resume",
+                ckpt.display()
+            )));
+        }
+        if ppo.obs_dim() != obs_dim {
+            return Err(TrainError::Checkpoint(
+                "checkpoint observation size differs from the config's".into(),
+            ));
+        }
+        truncate_metrics(&opts.out, progress.update)?;
+        (ppo, progress)
+    } else {
+        let ppo = Ppo::new(
+            obs_dim,
+            NUM_JOINTS,
+            cfg.ppo.clone(),
+            stream_seed(cfg.run.seed, u64::MAX, 0),
+        )
+        .map_err(|e| TrainError::Ppo(e.to_string()))?;
+        let _ = std::fs::remove_file(metrics_path(&opts.out));
+        (
+            ppo,
+            Progress {
+                config_text: loaded.text.clone(),
+                update: 0,
+                steps: 0,
+                wall_s: 0.0,
+            },
+        )
+    };
+    let threads = if cfg.run.threads == 0 {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    } else {
+        cfg.run.threads
+    };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| TrainError::Io(e.to_string()))?;
+    let mut metrics = OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(metrics_path(&opts.out))
+        .map_err(|e| TrainError::Io(e.to_string()))?;
+    if metrics.metadata().map(|m| m.len() == 0).unwrap_or(true) {
+        writeln!(metrics, "{CSV_HEADER}").map_err(|e| TrainError::Io(e.to_string()))?;
+    }
+    let sitting = Instant::now();
+    let wall_before = progress.wall_s;
+    let mut last = None;
+    let mut interrupted = false;
+    while progress.steps < total {
+        if stop.load(Ordering::SeqCst) {
+            interrupted = true;
+            break;
+        }
+        let t0 = Instant::now();
+        let (rollout, stats) = collect(&ppo, robot, &loaded.scenario, cfg, progress.update, &pool)?;
+        let frac = (progress.steps as f64 / total as f64).clamp(0.0, 1.0);
+        let u = ppo
+            .update(&rollout, frac)
+            .map_err(|e| TrainError::Ppo(e.to_string()))?;
+        let cycle = t0.elapsed().as_secs_f64();
+        progress.update += 1;
+        progress.steps += cfg.run.batch_steps as u64;
+        progress.wall_s = wall_before + sitting.elapsed().as_secs_f64();
+        let eps = stats.episodes.max(1) as f64;
+        let rec = UpdateRecord {
+            update: progress.update,
+            steps: progress.steps,
+            wall_s: progress.wall_s,
+            rollout_steps_per_s: cfg.run.batch_steps as f64 / stats.wall_s,
+            episodes: stats.episodes,
+            mean_return: stats.return_sum / eps,
+            success_rate: stats.successes as f64 / eps,
+            mean_final_error_deg: stats.final_error_sum / eps,
+            blowups: stats.blowups,
+            policy_loss: u.policy_loss,
+            value_loss: u.value_loss,
+            entropy: u.entropy,
+            approx_kl: u.approx_kl,
+            clip_fraction: u.clip_fraction,
+            learning_rate: u.learning_rate,
+            grad_norm: u.grad_norm,
+            explained_variance: u.explained_variance,
+            rollout_s: stats.wall_s,
+            update_s: u.seconds,
+            physics_share: stats.physics_s / threads.min(cfg.run.envs) as f64 / cycle,
+        };
+        writeln!(metrics, "{}", rec.csv()).map_err(|e| TrainError::Io(e.to_string()))?;
+        metrics.flush().map_err(|e| TrainError::Io(e.to_string()))?;
+        on_update(&rec, total);
+        if progress.update % cfg.run.checkpoint_every as u64 == 0 {
+            save(&ppo, &progress, &opts.out, robot, &loaded)?;
+        }
+        last = Some(rec);
+    }
+    progress.wall_s = wall_before + sitting.elapsed().as_secs_f64();
+    save(&ppo, &progress, &opts.out, robot, &loaded)?;
+    let _ = &mut ppo;
+    Ok(TrainSummary {
+        steps: progress.steps,
+        updates: progress.update,
+        wall_s: progress.wall_s,
+        last,
+        interrupted,
+        policy: policy_path(&opts.out),
+    })
+}
+
+fn save(
+    ppo: &Ppo,
+    progress: &Progress,
+    out: &Path,
+    robot: &Robot,
+    loaded: &LoadedConfig,
+) -> Result<(), TrainError> {
+    let extra = serde_json::to_value(progress).map_err(|e| TrainError::Io(e.to_string()))?;
+    ppo.save_checkpoint(&checkpoint_path(out), &extra)
+        .map_err(|e| TrainError::Checkpoint(e.to_string()))?;
+    let meta = policy_metadata(robot, loaded, progress.steps, progress.wall_s);
+    ppo.export_policy(&policy_path(out), &meta)
+        .map_err(|e| TrainError::Ppo(e.to_string()))
+}
+
+/// Drops metrics rows past the checkpoint's update, so a resumed run appends exactly.
+fn truncate_metrics(out: &Path, update: u64) -> Result<(), TrainError> {
+    let path = metrics_path(out);
+    let Ok(text) = std::fs::read_to_string(&path) else {
+        return Ok(());
+    };
+    let mut kept = String::from(CSV_HEADER);
+    kept.push('\n');
+    for line in text.lines().skip(1) {
+        if UpdateRecord::from_csv(line).is_some_and(|r| r.update <= update) {
+            kept.push_str(line);
+            kept.push('\n');
+        }
+    }
+    let tmp = path.with_extension("csv.partial");
+    std::fs::write(&tmp, kept)
+        .and_then(|_| std::fs::rename(&tmp, &path))
+        .map_err(|e| TrainError::Io(e.to_string()))
+}

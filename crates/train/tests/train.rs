@@ -1,0 +1,154 @@
+//! The training loop's promises: bad configs are refused before any work, a resumed run
+//! continues exactly, the same seed gives the same run, and checkpoints are checked.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+
+use astrodog_sim::Robot;
+use astrodog_train::{
+    read_metrics, train, PolicyController, TrainConfig, TrainError, TrainOptions,
+};
+
+fn repo(p: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(p)
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("astrodog-train-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A tiny config beside the repository's scenarios: 4 envs x 24 steps per update.
+fn tiny_config(dir: &Path, extra: &str) -> PathBuf {
+    let scenario = repo("tests/scenarios/pitch30_2s.toml");
+    let text = format!(
+        "[task]\nscenario = {:?}\ninitial_attitude_deg = {{ pitch = [25.0, 35.0] }}\ninitial_joint_noise_rad = 0.05\n\n[ppo]\nminibatch_size = 48\nepochs = 2\n\n[run]\ntotal_steps = 288\nbatch_steps = 96\nenvs = 4\nthreads = 2\nseed = 3\ncheckpoint_every = 1\n{extra}",
+        scenario.display().to_string()
+    );
+    let p = dir.join("tiny.train.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn run(
+    config: &Path,
+    out: &Path,
+    steps: Option<u64>,
+    resume: bool,
+) -> Result<astrodog_train::TrainSummary, TrainError> {
+    let opts = TrainOptions {
+        config: config.to_path_buf(),
+        steps,
+        out: out.to_path_buf(),
+        resume,
+    };
+    train(&opts, &Robot::a1(), &AtomicBool::new(false), &mut |_, _| {})
+}
+
+/// Metrics without the columns that measure time.
+fn learning_columns(out: &Path) -> Vec<(u64, u64, f64, f64, f64, f64)> {
+    read_metrics(out)
+        .iter()
+        .map(|r| {
+            (
+                r.update,
+                r.steps,
+                r.mean_return,
+                r.policy_loss,
+                r.value_loss,
+                r.entropy,
+            )
+        })
+        .collect()
+}
+
+fn actions(policy: &Path) -> Vec<f64> {
+    let robot = Robot::a1();
+    let sc = astrodog_sim::Scenario::from_file(repo("tests/scenarios/pitch30_2s.toml")).unwrap();
+    let mut c = PolicyController::load(policy, &robot, &sc).unwrap();
+    let init = sc.initial_state(&robot).unwrap();
+    let sim = astrodog_sim::Sim::new(robot, sc.sim_config(None), &init).unwrap();
+    astrodog_env::Controller::targets(&mut c, &sim.frame()).to_vec()
+}
+
+#[test]
+fn a_resumed_run_continues_exactly_and_a_seed_repeats_its_run() {
+    let dir = tmp("resume");
+    let cfg = tiny_config(&dir, "");
+    let straight = dir.join("straight");
+    let s = run(&cfg, &straight, None, false).unwrap();
+    assert_eq!((s.updates, s.steps), (3, 288));
+    let split = dir.join("split");
+    run(&cfg, &split, Some(192), false).unwrap();
+    assert_eq!(read_metrics(&split).len(), 2);
+    let s = run(&cfg, &split, None, true).unwrap();
+    assert_eq!(s.updates, 3);
+    assert_eq!(
+        learning_columns(&straight),
+        learning_columns(&split),
+        "resume continues exactly"
+    );
+    assert_eq!(
+        actions(&straight.join("policy.safetensors")),
+        actions(&split.join("policy.safetensors"))
+    );
+    let again = dir.join("again");
+    run(&cfg, &again, None, false).unwrap();
+    assert_eq!(
+        learning_columns(&straight),
+        learning_columns(&again),
+        "same seed, same run"
+    );
+}
+
+#[test]
+fn bad_configs_and_foreign_checkpoints_are_refused() {
+    let dir = tmp("refuse");
+    for (extra, needle) in [
+        ("wind = 3\n", "unknown field"),
+        ("reward_scale = -1.0\n", "reward_scale"),
+    ] {
+        let cfg = tiny_config(&dir, extra);
+        let err = TrainConfig::load(&cfg).unwrap_err().to_string();
+        assert!(err.contains(needle), "{err}");
+    }
+    let cfg = tiny_config(&dir, "");
+    let text = std::fs::read_to_string(&cfg).unwrap();
+    std::fs::write(&cfg, text.replace("envs = 4", "envs = 5")).unwrap();
+    assert!(TrainConfig::load(&cfg)
+        .unwrap_err()
+        .to_string()
+        .contains("multiple of envs"));
+
+    let cfg = tiny_config(&dir, "");
+    let out = dir.join("run");
+    run(&cfg, &out, Some(96), false).unwrap();
+    // another config cannot resume this checkpoint
+    let other = tiny_config(&dir, "");
+    std::fs::write(
+        &other,
+        std::fs::read_to_string(&other)
+            .unwrap()
+            .replace("seed = 3", "seed = 4"),
+    )
+    .unwrap();
+    let err = run(&other, &out, None, true).unwrap_err().to_string();
+    assert!(
+        err.contains("another training config") || err.contains("config"),
+        "{err}"
+    );
+    // a damaged checkpoint is refused
+    let ck = out.join("checkpoint.safetensors");
+    let mut bytes = std::fs::read(&ck).unwrap();
+    let n = bytes.len();
+    bytes[n - 10] ^= 0xff;
+    std::fs::write(&ck, bytes).unwrap();
+    assert!(run(&cfg, &out, None, true).is_err());
+    // resuming where there is no checkpoint
+    assert!(run(&cfg, &dir.join("empty"), None, true)
+        .unwrap_err()
+        .to_string()
+        .contains("no checkpoint"));
+}

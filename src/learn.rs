@@ -1,0 +1,245 @@
+//! `astrodog train` and `astrodog eval`.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::Serialize;
+
+use astrodog_env::{run_episode, Episode, EpisodeSummary, RewardConfig};
+use astrodog_sim::{Fidelity, Robot, Scenario, Sim};
+use astrodog_train::{plot, read_metrics, train, PolicyController, TrainConfig, TrainOptions};
+
+/// `astrodog train`.
+#[derive(Args)]
+pub struct TrainArgs {
+    /// Training config (TOML).
+    #[arg(long)]
+    config: PathBuf,
+    /// Environment steps to train for, overriding the config's `run.total_steps`.
+    #[arg(long)]
+    steps: Option<u64>,
+    /// Output directory (default: runs/<config name>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Continue exactly from the checkpoint in the output directory.
+    #[arg(long)]
+    resume: bool,
+}
+
+/// `astrodog eval`.
+#[derive(Args)]
+pub struct EvalArgs {
+    /// Policy file (safetensors), or `zero`.
+    #[arg(long)]
+    policy: String,
+    /// Scenario file, or a directory of scenario files (an evaluation set).
+    #[arg(long)]
+    scenario: PathBuf,
+    /// Episodes per scenario (they differ only when --sample draws actions).
+    #[arg(long, default_value_t = 1)]
+    episodes: usize,
+    /// Seed for sampled actions.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Sample actions from the policy instead of acting with its mean.
+    #[arg(long)]
+    sample: bool,
+    /// Solver preset, overriding the scenarios': fast or accurate.
+    #[arg(long)]
+    fidelity: Option<String>,
+    /// Print one JSON object.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Runs `train`, with a progress bar, and saves a checkpoint on Ctrl-C.
+pub fn train_cmd(args: TrainArgs, robot: Robot) -> Result<()> {
+    // refuse a bad config before any work starts
+    let loaded = TrainConfig::load(&args.config)?;
+    let name = args
+        .config
+        .file_stem()
+        .map_or("run".into(), |s| s.to_string_lossy().replace(".train", ""));
+    let out = args
+        .out
+        .unwrap_or_else(|| PathBuf::from("runs").join(&name));
+    let total = args.steps.unwrap_or(loaded.config.run.total_steps);
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = stop.clone();
+        ctrlc::set_handler(move || {
+            eprintln!("\nstopping after this update; a checkpoint will be saved");
+            stop.store(true, Ordering::SeqCst);
+        })
+        .context("cannot install the Ctrl-C handler")?;
+    }
+    let bar = ProgressBar::new(total);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:30} {pos}/{len} steps  {msg}  ETA {eta}")
+            .expect("valid template"),
+    );
+    let opts = TrainOptions {
+        config: args.config.clone(),
+        steps: Some(total),
+        out: out.clone(),
+        resume: args.resume,
+    };
+    let summary = train(&opts, &robot, &stop, &mut |rec, _| {
+        bar.set_position(rec.steps.min(total));
+        bar.set_message(format!(
+            "{:.0} steps/s  return {:.1}  success {:.0}%  err {:.1} deg",
+            rec.rollout_steps_per_s,
+            rec.mean_return,
+            rec.success_rate * 100.0,
+            rec.mean_final_error_deg
+        ));
+    })?;
+    bar.finish_and_clear();
+    let records = read_metrics(&out);
+    let curve = out.join("training_curve.png");
+    plot::training_curve(&records, &name, &curve)?;
+    eprintln!(
+        "{} {} steps in {} updates, {:.0} s of training; policy {}, curve {}",
+        if summary.interrupted {
+            "stopped at"
+        } else {
+            "trained"
+        },
+        summary.steps,
+        summary.updates,
+        summary.wall_s,
+        summary.policy.display(),
+        curve.display()
+    );
+    Ok(())
+}
+
+/// One episode of an evaluation.
+#[derive(Serialize)]
+struct EvalEpisode {
+    scenario: String,
+    episode: usize,
+    #[serde(flatten)]
+    summary: EpisodeSummary,
+}
+
+#[derive(Serialize)]
+struct EvalReport {
+    policy: String,
+    fidelity: Option<String>,
+    episodes: Vec<EvalEpisode>,
+    success_rate: f64,
+    mean_final_error_deg: [f64; 3],
+}
+
+fn scenario_files(path: &Path) -> Result<Vec<PathBuf>> {
+    if path.is_dir() {
+        let mut files: Vec<PathBuf> = std::fs::read_dir(path)
+            .with_context(|| format!("cannot read {}", path.display()))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+            .collect();
+        files.sort();
+        if files.is_empty() {
+            bail!("no scenario files (*.toml) in {}", path.display());
+        }
+        Ok(files)
+    } else {
+        Ok(vec![path.to_path_buf()])
+    }
+}
+
+/// Runs `eval`: every scenario, every episode, through the one runner.
+pub fn eval_cmd(args: EvalArgs, robot: Robot) -> Result<()> {
+    if args.episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
+    let fidelity = args.fidelity.as_deref().map(Fidelity::parse).transpose()?;
+    let files = scenario_files(&args.scenario)?;
+    let scenarios: Vec<Scenario> = files
+        .iter()
+        .map(Scenario::from_file)
+        .collect::<Result<_, _>>()?;
+    let mut episodes = Vec::new();
+    for sc in &scenarios {
+        if sc.success.is_none() {
+            bail!(
+                "scenario {} has no [success] criterion to evaluate against",
+                sc.name
+            );
+        }
+        for ep in 0..args.episodes {
+            let mut controller: Box<dyn astrodog_env::Controller> = if args.policy == "zero" {
+                Box::new(astrodog_env::ZeroPolicy::new(&robot))
+            } else {
+                let c = PolicyController::load(Path::new(&args.policy), &robot, sc)?;
+                Box::new(if args.sample {
+                    c.sampling(args.seed.wrapping_add(ep as u64))
+                } else {
+                    c
+                })
+            };
+            let init = sc.initial_state(&robot)?;
+            let sim = Sim::new(robot.clone(), sc.sim_config(fidelity), &init)?;
+            let mut episode = Episode::new(sim, sc.clone());
+            let summary = run_episode(
+                &mut episode,
+                controller.as_mut(),
+                RewardConfig::default(),
+                &mut [],
+            )?;
+            episodes.push(EvalEpisode {
+                scenario: sc.name.clone(),
+                episode: ep,
+                summary,
+            });
+        }
+    }
+    let n = episodes.len() as f64;
+    let successes = episodes
+        .iter()
+        .filter(|e| e.summary.success == Some(true))
+        .count() as f64;
+    let mut mean_err = [0.0; 3];
+    for e in &episodes {
+        for (m, x) in mean_err.iter_mut().zip(e.summary.final_error_deg) {
+            *m += x.abs() / n;
+        }
+    }
+    let report = EvalReport {
+        policy: args.policy.clone(),
+        fidelity: args.fidelity.clone(),
+        episodes,
+        success_rate: successes / n,
+        mean_final_error_deg: mean_err,
+    };
+    if args.json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        for e in &report.episodes {
+            let s = &e.summary;
+            println!(
+                "{:<28} final roll {:>7.2} pitch {:>7.2} yaw {:>7.2} deg  {}",
+                e.scenario,
+                s.final_error_deg[0],
+                s.final_error_deg[1],
+                s.final_error_deg[2],
+                if s.success == Some(true) {
+                    "success"
+                } else {
+                    "fail"
+                }
+            );
+        }
+        println!(
+            "success rate {:.1}% over {} episodes",
+            report.success_rate * 100.0,
+            report.episodes.len()
+        );
+    }
+    Ok(())
+}
