@@ -330,3 +330,114 @@ fn a_failed_run_leaves_no_partial_file() {
     assert!(!out.exists());
     assert!(!out.with_extension("json.partial").exists());
 }
+
+#[test]
+fn train_writes_a_policy_that_run_and_eval_load_and_refuse_where_it_does_not_fit() {
+    let dir = tmp("train");
+    let scenario = repo("tests/scenarios/pitch30_2s.toml");
+    let cfg = format!(
+        "[task]\nscenario = {:?}\ninitial_attitude_deg = {{ pitch = [25.0, 35.0] }}\n\n[ppo]\nminibatch_size = 48\nepochs = 1\n\n[run]\ntotal_steps = 96\nbatch_steps = 96\nenvs = 4\nseed = 1\n",
+        scenario.display().to_string()
+    );
+    let cfg_path = write("tiny.train.toml", &cfg);
+    let out = dir.with_extension("run");
+    let o = astrodog(&[
+        "train",
+        "--config",
+        &cfg_path,
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for f in [
+        "policy.safetensors",
+        "checkpoint.safetensors",
+        "metrics.csv",
+        "training_curve.png",
+    ] {
+        assert!(out.join(f).exists(), "{f} written");
+    }
+    let policy = out.join("policy.safetensors");
+    let policy = policy.to_str().unwrap();
+    let traj = tmp("policy.json");
+    let o = astrodog(&[
+        "run",
+        "--scenario",
+        "tests/scenarios/pitch30_2s.toml",
+        "--policy",
+        policy,
+        "--out",
+        traj.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = astrodog(&[
+        "eval",
+        "--policy",
+        policy,
+        "--scenario",
+        "tests/scenarios/pitch30_2s.toml",
+        "--episodes",
+        "2",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["episodes"].as_array().unwrap().len(), 2);
+    assert!(v["success_rate"].as_f64().is_some());
+    assert!(v["episodes"][0]["max_error_deg"].is_array());
+    // trained at 60 Hz: a 240 Hz scenario is refused
+    fails_with(
+        &[
+            "run",
+            "--scenario",
+            "tests/scenarios/pitch.toml",
+            "--policy",
+            policy,
+            "--out",
+            traj.to_str().unwrap(),
+        ],
+        "60 Hz",
+    );
+    fails_with(
+        &[
+            "train",
+            "--config",
+            &write(
+                "bad.train.toml",
+                &cfg.replace("envs = 4", "envs = 4\nwind = 1"),
+            ),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        "unknown field",
+    );
+    fails_with(
+        &[
+            "train",
+            "--config",
+            &cfg_path,
+            "--out",
+            dir.join("none").to_str().unwrap(),
+            "--resume",
+        ],
+        "no checkpoint",
+    );
+}
+
+#[test]
+fn eval_runs_a_set_and_reports_the_success_rate() {
+    let o = astrodog(&[
+        "eval",
+        "--policy",
+        "zero",
+        "--scenario",
+        "tests/scenarios/eval/pitch",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let eps = v["episodes"].as_array().unwrap();
+    assert_eq!(eps.len(), 15, "pitch -140..140 in steps of 20");
+    // the zero policy holds still: only the level start succeeds
+    assert!((v["success_rate"].as_f64().unwrap() - 1.0 / 15.0).abs() < 1e-9);
+}

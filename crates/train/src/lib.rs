@@ -28,7 +28,7 @@ pub enum TrainError {
     #[error("checkpoint: {0}")]
     Checkpoint(String),
     /// A policy file is missing, damaged or does not fit.
-    #[error("policy {0}")]
+    #[error("{0}")]
     Policy(String),
     /// The simulator refused something.
     #[error("simulation: {0}")]

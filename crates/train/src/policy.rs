@@ -27,18 +27,21 @@ impl PolicyController {
     /// Loads a policy file and checks it fits the robot and the scenario.
     pub fn load(path: &Path, robot: &Robot, scenario: &Scenario) -> Result<Self, TrainError> {
         let shown = path.display().to_string();
-        let policy = Policy::load(path).map_err(|e| TrainError::Policy(format!("{shown}: {e}")))?;
+        std::fs::metadata(path)
+            .map_err(|e| TrainError::Policy(format!("cannot read policy {shown}: {e}")))?;
+        let policy = Policy::load(path)
+            .map_err(|e| TrainError::Policy(format!("corrupt policy {shown}: {e}")))?;
         let meta = policy.metadata();
         let get = |k: &str| {
             meta.get(k).cloned().ok_or_else(|| {
                 TrainError::Policy(format!(
-                    "{shown}: metadata lacks {k:?}; not an astrodog policy"
+                    "policy {shown}: metadata lacks {k:?}; not an astrodog policy"
                 ))
             })
         };
         if get("joint_names")? != JOINT_NAMES.join(",") {
             return Err(TrainError::Policy(format!(
-                "{shown}: trained for other joints than this robot's {}",
+                "policy {shown}: trained for other joints than this robot's {}",
                 JOINT_NAMES.join(",")
             )));
         }
@@ -50,7 +53,7 @@ impl PolicyController {
             .join(",");
         if get("joint_ranges")? != ranges {
             return Err(TrainError::Policy(format!(
-                "{shown}: trained with other joint ranges than this robot's URDF"
+                "policy {shown}: trained with other joint ranges than this robot's URDF"
             )));
         }
         let encoding = match get("attitude_encoding")?.as_str() {
@@ -58,13 +61,13 @@ impl PolicyController {
             "rotation_6d" => AttitudeEncoding::Rotation6d,
             other => {
                 return Err(TrainError::Policy(format!(
-                    "{shown}: unknown attitude encoding {other:?}"
+                    "policy {shown}: unknown attitude encoding {other:?}"
                 )))
             }
         };
         if policy.obs_dim() != observation_len(encoding) || policy.act_dim() != NUM_JOINTS {
             return Err(TrainError::Policy(format!(
-                "{shown}: network takes {} observations and gives {} actions; the layout needs {} and {NUM_JOINTS}",
+                "policy {shown}: network takes {} observations and gives {} actions; the layout needs {} and {NUM_JOINTS}",
                 policy.obs_dim(),
                 policy.act_dim(),
                 observation_len(encoding)
@@ -72,10 +75,10 @@ impl PolicyController {
         }
         let hz: f64 = get("control_hz")?
             .parse()
-            .map_err(|_| TrainError::Policy(format!("{shown}: bad control_hz")))?;
+            .map_err(|_| TrainError::Policy(format!("policy {shown}: bad control_hz")))?;
         if (hz - scenario.control_hz).abs() > 1e-9 {
             return Err(TrainError::Policy(format!(
-                "{shown}: trained at {hz} Hz, the scenario runs at {} Hz",
+                "policy {shown}: trained at {hz} Hz, the scenario runs at {} Hz",
                 scenario.control_hz
             )));
         }
