@@ -1,9 +1,47 @@
 //! `astrodog serve`: the browser visualiser (the server itself is astrodog-server).
 
 use std::net::SocketAddr;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use anyhow::Result;
+use astrodog_env::Controller;
+use astrodog_server::PolicyLoader;
+use astrodog_sim::{InitialState, Robot, Scenario};
+
+/// Trained policies (`policies/*.safetensors`) through astrodog-train.
+struct TrainedPolicies;
+
+impl PolicyLoader for TrainedPolicies {
+    fn check(&self, path: &Path) -> Result<(), String> {
+        // the listing only needs a safetensors file; whether the policy fits the robot
+        // and the scenario's rate is checked, with its reason, when an episode starts
+        let bytes = std::fs::read(path).map_err(|e| format!("cannot read: {e}"))?;
+        let header = bytes
+            .get(..8)
+            .map(|b| u64::from_le_bytes(b.try_into().unwrap_or([0; 8])) as usize);
+        match header {
+            Some(n) if n <= bytes.len() - 8 => {
+                serde_json::from_slice::<serde_json::Value>(&bytes[8..8 + n])
+                    .map(|_| ())
+                    .map_err(|_| "not a safetensors file".into())
+            }
+            _ => Err("not a safetensors file".into()),
+        }
+    }
+
+    fn load(
+        &self,
+        path: &Path,
+        robot: &Robot,
+        scenario: &Scenario,
+        _init: &InitialState,
+    ) -> Result<Box<dyn Controller>, String> {
+        astrodog_train::PolicyController::load(path, robot, scenario)
+            .map(|c| Box::new(c) as Box<dyn Controller>)
+            .map_err(|e| e.to_string())
+    }
+}
 
 /// Options of `astrodog serve`.
 #[derive(clap::Args)]
@@ -20,7 +58,7 @@ pub struct ServeArgs {
     /// Script files offered as policies `script/NAME`.
     #[arg(long, default_value = "tests/scenarios/scripts")]
     scripts: PathBuf,
-    /// Trained policies offered as `policy/NAME`.
+    /// Trained policies (`*.safetensors`) offered as `policy/NAME`.
     #[arg(long, default_value = "policies")]
     policies: PathBuf,
     /// Robot description.
@@ -39,6 +77,7 @@ pub fn run(args: ServeArgs) -> Result<()> {
     cfg.scripts_dir = args.scripts;
     cfg.policies_dir = args.policies;
     cfg.robot = super::load_robot(&args.urdf)?;
+    cfg.policy_loader = Arc::new(TrainedPolicies);
     cfg.limits.max_viewers = args.max_viewers;
     astrodog_server::serve_blocking(cfg)?;
     Ok(())

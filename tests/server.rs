@@ -123,3 +123,43 @@ fn serve_refuses_bad_options_in_one_line() {
         "{err}"
     );
 }
+
+#[test]
+fn serve_lists_trained_policy_files_and_says_which_cannot_load() {
+    let dir = std::env::temp_dir().join(format!("astrodog-serve-policies-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("broken.safetensors"), b"not a policy").unwrap();
+    // a well-formed safetensors file with no tensors: listed, refused at start
+    let header = br#"{"__metadata__":{}}"#;
+    let mut st = (header.len() as u64).to_le_bytes().to_vec();
+    st.extend_from_slice(header);
+    std::fs::write(dir.join("empty.safetensors"), st).unwrap();
+    let mut child = serve(&["--addr", "127.0.0.1:0", "--policies", dir.to_str().unwrap()]);
+    let url = printed_url(&mut child);
+    let host_port = url
+        .trim_start_matches("http://")
+        .trim_end_matches('/')
+        .to_string();
+    let resp = get(&host_port, "/api/policies");
+    child.kill().unwrap();
+    child.wait().unwrap();
+    std::fs::remove_dir_all(&dir).unwrap();
+    let body = resp.split_once("\r\n\r\n").unwrap().1;
+    let list: serde_json::Value = serde_json::from_str(body).unwrap();
+    let find = |id: &str| {
+        list.as_array()
+            .unwrap()
+            .iter()
+            .find(|p| p["id"] == id)
+            .unwrap_or_else(|| panic!("{id} not in {list}"))
+            .clone()
+    };
+    let broken = find("policy/broken");
+    assert_eq!(broken["available"], false);
+    assert!(
+        broken["reason"].as_str().unwrap().contains("safetensors"),
+        "{broken}"
+    );
+    assert_eq!(find("policy/empty")["available"], true);
+    assert_eq!(find("zero")["available"], true);
+}

@@ -19,16 +19,18 @@ pub const SCRIPT_PREFIX: &str = "script/";
 pub const TRAINED_PREFIX: &str = "policy/";
 
 /// Turns a trained policy file into a controller. The server lists every
-/// `policies/*.safetensors` and asks its loader; a build with a policy crate plugs its
-/// loader in through [`crate::ServerConfig::policy_loader`].
+/// `policies/*.safetensors` and asks its loader; the CLI plugs in astrodog-train's
+/// policies through [`crate::ServerConfig::policy_loader`].
 pub trait PolicyLoader: Send + Sync {
-    /// Whether `path` can drive an episode; the reason when it cannot.
+    /// Whether `path` looks like a policy this build can load, for the listing; the
+    /// reason when it cannot. Whether it fits a scenario is checked when an episode starts.
     fn check(&self, path: &Path) -> Result<(), String>;
-    /// A controller for one episode of `robot`, starting from `init`.
+    /// A controller for one episode of `robot` in `scenario`, starting from `init`.
     fn load(
         &self,
         path: &Path,
         robot: &Robot,
+        scenario: &Scenario,
         init: &InitialState,
     ) -> Result<Box<dyn Controller>, String>;
 }
@@ -42,7 +44,13 @@ impl PolicyLoader for NoTrainedPolicies {
     fn check(&self, _path: &Path) -> Result<(), String> {
         Err(NO_TRAINED.into())
     }
-    fn load(&self, _: &Path, _: &Robot, _: &InitialState) -> Result<Box<dyn Controller>, String> {
+    fn load(
+        &self,
+        _: &Path,
+        _: &Robot,
+        _: &Scenario,
+        _: &InitialState,
+    ) -> Result<Box<dyn Controller>, String> {
         Err(NO_TRAINED.into())
     }
 }
@@ -87,6 +95,7 @@ impl PolicySource {
     pub fn controller(
         &self,
         robot: &Robot,
+        scenario: &Scenario,
         init: &InitialState,
         loader: &dyn PolicyLoader,
     ) -> Result<Box<dyn Controller>, String> {
@@ -97,7 +106,7 @@ impl PolicySource {
                 init.joints,
                 name.clone(),
             ))),
-            PolicySource::Trained { path } => loader.load(path, robot, init),
+            PolicySource::Trained { path } => loader.load(path, robot, scenario, init),
         }
     }
 }

@@ -186,7 +186,7 @@ impl FrameSink for ViewerSink<'_> {
 
 /// Starts an episode's thread. It runs the episode through the one runner, sends its
 /// frames and then its summary (or the error that stopped it), and ends early when the
-/// playback is cancelled; the returned handle is for tests, dropping it detaches.
+/// playback is cancelled. Dropping the returned handle detaches the thread.
 pub fn spawn(
     plan: EpisodePlan,
     robot: Arc<Robot>,
@@ -201,8 +201,8 @@ pub fn spawn(
         .spawn(move || {
             let _gauge = gauge;
             let id = plan.id;
-            let report = |e: String| {
-                let err = ClientError::new(ErrorCode::SimFailed, e);
+            let report = |code: ErrorCode, e: String| {
+                let err = ClientError::new(code, e);
                 outbox.push_control(
                     ServerMessage::Error {
                         episode: Some(id),
@@ -211,14 +211,18 @@ pub fn spawn(
                     .to_text(),
                 );
             };
-            let mut controller = match plan.policy.controller(&robot, &plan.init, loader.as_ref()) {
-                Ok(c) => c,
-                Err(e) => return report(format!("policy failed to load: {e}")),
-            };
+            let mut controller =
+                match plan
+                    .policy
+                    .controller(&robot, &plan.scenario, &plan.init, loader.as_ref())
+                {
+                    Ok(c) => c,
+                    Err(e) => return report(ErrorCode::PolicyUnavailable, e),
+                };
             let cfg = plan.scenario.sim_config(None);
             let sim = match Sim::new((*robot).clone(), cfg, &plan.init) {
                 Ok(s) => s,
-                Err(e) => return report(e.to_string()),
+                Err(e) => return report(ErrorCode::SimFailed, e.to_string()),
             };
             let steps = plan.scenario.num_steps() as u64;
             let mut sink = ViewerSink {
@@ -253,7 +257,7 @@ pub fn spawn(
                     }
                     .to_text(),
                 ),
-                Err(e) => report(e.to_string()),
+                Err(e) => report(ErrorCode::SimFailed, e.to_string()),
             }
         })
 }
