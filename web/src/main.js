@@ -323,6 +323,12 @@ function connect() {
       case 'error':
         app.errors.push(msg);
         toast(`${msg.code}: ${msg.message}`);
+        // an episode that could not run (its policy did not load, the physics failed) is over
+        if (app.episode && msg.episode === app.episode.info.episode && app.mode === 'live') {
+          app.episode.ended = true;
+          app.mode = 'done';
+          updateButtons();
+        }
         break;
     }
   };
