@@ -385,7 +385,7 @@ fn train_writes_a_policy_that_run_and_eval_load_and_refuse_where_it_does_not_fit
     assert_eq!(v["episodes"].as_array().unwrap().len(), 2);
     assert!(v["success_rate"].as_f64().is_some());
     assert!(v["episodes"][0]["max_error_deg"].is_array());
-    // trained at 60 Hz: a 240 Hz scenario is refused
+    // trained at 20 Hz: a 240 Hz scenario is refused
     fails_with(
         &[
             "run",
