@@ -21,6 +21,33 @@ fn err(e: impl std::fmt::Display) -> TrainError {
     TrainError::Io(format!("plot: {e}"))
 }
 
+/// One panel of the training curve: a series against millions of steps.
+fn panel(
+    area: &DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>,
+    caption: &str,
+    x_max: f64,
+    y: std::ops::Range<f64>,
+    points: impl Iterator<Item = (f64, f64)>,
+    color: &RGBColor,
+) -> Result<(), TrainError> {
+    let mut chart = ChartBuilder::on(area)
+        .caption(caption, ("sans-serif", 20))
+        .margin(10)
+        .x_label_area_size(30)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..x_max, y)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("steps (millions)")
+        .draw()
+        .map_err(err)?;
+    chart
+        .draw_series(LineSeries::new(points, color))
+        .map_err(err)?;
+    Ok(())
+}
+
 /// Mean return and success rate against training steps.
 pub fn training_curve(
     records: &[UpdateRecord],
@@ -31,54 +58,28 @@ pub fn training_curve(
     let root = BitMapBackend::new(path, (1000, 560)).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
     let (upper, lower) = root.split_vertically(280);
-    let max_steps = records.iter().map(|r| r.steps).max().unwrap_or(1) as f64 / 1e6;
+    let x_max = (records.iter().map(|r| r.steps).max().unwrap_or(1) as f64 / 1e6).max(1e-6);
     let (lo, hi) = records.iter().fold((f64::MAX, f64::MIN), |(a, b), r| {
         (a.min(r.mean_return), b.max(r.mean_return))
     });
     let (lo, hi) = if lo < hi { (lo, hi) } else { (0.0, 1.0) };
-    let mut chart = ChartBuilder::on(&upper)
-        .caption(format!("{title}: mean episode return"), ("sans-serif", 20))
-        .margin(10)
-        .x_label_area_size(30)
-        .y_label_area_size(60)
-        .build_cartesian_2d(0.0..max_steps.max(1e-6), lo..hi + (hi - lo) * 0.05)
-        .map_err(err)?;
-    chart
-        .configure_mesh()
-        .x_desc("steps (millions)")
-        .draw()
-        .map_err(err)?;
-    chart
-        .draw_series(LineSeries::new(
-            records
-                .iter()
-                .map(|r| (r.steps as f64 / 1e6, r.mean_return)),
-            &BLUE,
-        ))
-        .map_err(err)?;
-    let mut chart = ChartBuilder::on(&lower)
-        .caption(
-            "success rate (every axis within tolerance at the end)",
-            ("sans-serif", 20),
-        )
-        .margin(10)
-        .x_label_area_size(30)
-        .y_label_area_size(60)
-        .build_cartesian_2d(0.0..max_steps.max(1e-6), 0.0..1.0)
-        .map_err(err)?;
-    chart
-        .configure_mesh()
-        .x_desc("steps (millions)")
-        .draw()
-        .map_err(err)?;
-    chart
-        .draw_series(LineSeries::new(
-            records
-                .iter()
-                .map(|r| (r.steps as f64 / 1e6, r.success_rate)),
-            &RED,
-        ))
-        .map_err(err)?;
+    let steps = |r: &UpdateRecord| r.steps as f64 / 1e6;
+    panel(
+        &upper,
+        &format!("{title}: mean episode return"),
+        x_max,
+        lo..hi + (hi - lo) * 0.05,
+        records.iter().map(|r| (steps(r), r.mean_return)),
+        &BLUE,
+    )?;
+    panel(
+        &lower,
+        "success rate (every axis within tolerance at the end)",
+        x_max,
+        0.0..1.0,
+        records.iter().map(|r| (steps(r), r.success_rate)),
+        &RED,
+    )?;
     root.present().map_err(err)
 }
 
