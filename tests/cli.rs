@@ -396,7 +396,7 @@ fn train_writes_a_policy_that_run_and_eval_load_and_refuse_where_it_does_not_fit
             "--out",
             traj.to_str().unwrap(),
         ],
-        "60 Hz",
+        "20 Hz",
     );
     fails_with(
         &[
