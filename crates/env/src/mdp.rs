@@ -383,3 +383,79 @@ impl MdpEnv {
         self.steps
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn observation_layout_is_q_qd_then_attitude_relative_to_the_target() {
+        let q: [f64; NUM_JOINTS] = std::array::from_fn(|k| k as f64 * 0.1);
+        let qd: [f64; NUM_JOINTS] = std::array::from_fn(|k| -(k as f64));
+        let att = attitude::from_euler([0.0, 0.3, 0.0]);
+        let target = attitude::from_euler([0.0, 0.1, 0.0]);
+        let mut out = vec![0.0f32; observation_len(AttitudeEncoding::Euler)];
+        observe(&q, &qd, &att, &target, AttitudeEncoding::Euler, &mut out);
+        assert_eq!(out.len(), 27);
+        for k in 0..NUM_JOINTS {
+            assert_eq!(out[k], q[k] as f32);
+            assert_eq!(out[12 + k], qd[k] as f32);
+        }
+        assert!(out[24].abs() < 1e-6 && (out[25] - 0.2).abs() < 1e-6 && out[26].abs() < 1e-6);
+        let mut out6 = vec![0.0f32; observation_len(AttitudeEncoding::Rotation6d)];
+        observe(
+            &q,
+            &qd,
+            &target,
+            &target,
+            AttitudeEncoding::Rotation6d,
+            &mut out6,
+        );
+        assert_eq!(out6.len(), 30);
+        assert_eq!(
+            &out6[24..],
+            &[1.0, 0.0, 0.0, 0.0, 1.0, 0.0],
+            "identity: body x and y axes"
+        );
+    }
+
+    #[test]
+    fn pitch_observation_is_continuous_through_140_degrees() {
+        let mut out = vec![0.0f32; 27];
+        let mut last: Option<f32> = None;
+        for i in -1400..=1400 {
+            let p = (i as f64 / 10.0).to_radians();
+            let att = attitude::from_euler([0.0, p, 0.0]);
+            observe(
+                &[0.0; 12],
+                &[0.0; 12],
+                &att,
+                &UnitQuaternion::identity(),
+                AttitudeEncoding::Euler,
+                &mut out,
+            );
+            assert!(
+                (out[25] as f64 - p).abs() < 1e-5 && out[24].abs() < 1e-5 && out[26].abs() < 1e-5
+            );
+            if let Some(l) = last {
+                assert!((out[25] - l).abs() < 0.01, "jump at {p}");
+            }
+            last = Some(out[25]);
+        }
+    }
+
+    #[test]
+    fn actions_map_onto_the_urdf_ranges_and_are_clipped() {
+        let robot = Robot::a1();
+        let lo = action_to_targets(&robot, &[-1.0; 12]);
+        let hi = action_to_targets(&robot, &[1.0; 12]);
+        let mid = action_to_targets(&robot, &[0.0; 12]);
+        let beyond = action_to_targets(&robot, &[7.0; 12]);
+        for k in 0..NUM_JOINTS {
+            let l = robot.limits[k];
+            assert!((lo[k] - l.lower).abs() < 1e-12 && (hi[k] - l.upper).abs() < 1e-12);
+            assert!((mid[k] - robot.nominal_pose()[k]).abs() < 1e-12);
+            assert_eq!(beyond[k], hi[k], "actions are clipped to [-1, 1]");
+        }
+    }
+}
