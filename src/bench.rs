@@ -181,12 +181,13 @@ pub fn run(robot: Robot, json: bool, seconds: f64) -> Result<()> {
         println!("{}", serde_json::to_string(&report)?);
     } else {
         println!(
-            "{:<28} {:>10} {:>9} {:>11} {:>10} {:>10}",
+            "{:<40} {:>10} {:>9} {:>11} {:>10} {:>10}",
             "configuration", "steps/s", "us/step", "error deg", "L drift", "contacts"
         );
         for m in [&fast, &off, &accurate]
             .into_iter()
             .chain(report.curve.iter())
+            .chain(report.drift.iter())
         {
             println!(
                 "{:<40} {:>10.0} {:>9.1} {:>11.3} {:>10.2e} {:>10}",
