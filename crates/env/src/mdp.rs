@@ -144,10 +144,20 @@ pub struct TaskConfig {
     /// Episode length cap in control steps (the seed's 2000).
     #[serde(default = "default_max_steps")]
     pub max_steps: usize,
+    /// Control steps per policy decision (legged_gym's `decimation`): the policy
+    /// chooses joint targets every `decimation` control steps and the PD law holds
+    /// them in between, at the scenario's control rate. 1 (the default) is the
+    /// seed's policy acting at every control step.
+    #[serde(default = "default_decimation")]
+    pub decimation: usize,
 }
 
 fn default_max_steps() -> usize {
     2000
+}
+
+fn default_decimation() -> usize {
+    1
 }
 
 impl TaskConfig {
@@ -188,6 +198,12 @@ impl TaskConfig {
         }
         if self.max_steps == 0 {
             return bad("max_steps must be positive".into());
+        }
+        if !(1..=240).contains(&self.decimation) {
+            return bad(format!(
+                "decimation = {} must be in [1, 240] control steps per decision",
+                self.decimation
+            ));
         }
         let sc = Scenario::from_file(base.join(&self.scenario))?;
         if sc.planar {
@@ -255,13 +271,15 @@ impl MdpEnv {
         let (sim, start_deg, target_deg) = Self::draw_episode(robot, scenario, task, rng)?;
         let target = attitude::from_euler(target_deg.map(f64::to_radians));
         let max_steps = scenario.num_steps().min(task.max_steps);
+        let mut reward_state = RewardState::new(reward.clone(), target);
+        reward_state.start_from(&sim.attitude());
         Ok(Self {
             robot: robot.clone(),
             scenario: scenario.clone(),
             task: task.clone(),
             reward_cfg: reward.clone(),
             sim,
-            reward: RewardState::new(reward.clone(), target),
+            reward: reward_state,
             steps: 0,
             max_steps,
             start_deg,
@@ -318,6 +336,7 @@ impl MdpEnv {
             self.reward_cfg.clone(),
             attitude::from_euler(target.map(f64::to_radians)),
         );
+        self.reward.start_from(&self.sim.attitude());
         self.steps = 0;
         Ok(())
     }
@@ -334,36 +353,54 @@ impl MdpEnv {
         );
     }
 
-    /// Applies a normalised action for one control step.
+    /// Applies a normalised action for one policy decision: `decimation` control steps
+    /// (fewer if the episode ends first) with the targets held. The reward is the mean
+    /// of those steps' rewards, so its scale does not depend on the decimation.
     pub fn step(&mut self, action: &[f32]) -> StepOutcome {
         let targets = action_to_targets(&self.robot, action);
-        self.steps += 1;
-        match self.sim.step(&targets) {
-            Ok(()) => {
-                let reward = self.reward.compute(
-                    &self.sim.attitude(),
-                    !self.sim.self_contacts().is_empty(),
-                    &self.sim.pd_torques(),
-                );
-                let truncated = self.steps >= self.max_steps;
-                StepOutcome {
-                    reward,
-                    done: truncated,
-                    truncated,
-                    blew_up: false,
-                }
+        let mut sum = RewardTerms::default();
+        let mut n = 0usize;
+        loop {
+            self.steps += 1;
+            if self.sim.step(&targets).is_err() {
+                return StepOutcome {
+                    reward: RewardTerms::default(),
+                    done: true,
+                    truncated: false,
+                    blew_up: true,
+                };
             }
-            Err(_) => StepOutcome {
-                reward: RewardTerms {
-                    attitude: [0.0; 3],
-                    self_collision: 0.0,
-                    motor_reversal: 0.0,
-                    total: 0.0,
-                },
-                done: true,
-                truncated: false,
-                blew_up: true,
-            },
+            let r = self.reward.compute(
+                &self.sim.attitude(),
+                !self.sim.self_contacts().is_empty(),
+                &self.sim.pd_torques(),
+            );
+            for k in 0..3 {
+                sum.attitude[k] += r.attitude[k];
+            }
+            sum.self_collision += r.self_collision;
+            sum.motor_reversal += r.motor_reversal;
+            sum.progress += r.progress;
+            sum.total += r.total;
+            n += 1;
+            if n >= self.task.decimation || self.steps >= self.max_steps {
+                break;
+            }
+        }
+        let k = 1.0 / n as f64;
+        let reward = RewardTerms {
+            attitude: sum.attitude.map(|x| x * k),
+            self_collision: sum.self_collision * k,
+            motor_reversal: sum.motor_reversal * k,
+            progress: sum.progress * k,
+            total: sum.total * k,
+        };
+        let truncated = self.steps >= self.max_steps;
+        StepOutcome {
+            reward,
+            done: truncated,
+            truncated,
+            blew_up: false,
         }
     }
 
@@ -441,6 +478,70 @@ mod tests {
                 assert!((out[25] - l).abs() < 0.01, "jump at {p}");
             }
             last = Some(out[25]);
+        }
+    }
+
+    fn short_task(decimation: usize) -> (Scenario, TaskConfig) {
+        let sc = Scenario::from_toml(
+            "name = \"d\"\nduration_s = 0.1\ncontrol_hz = 240.0\n\
+             [initial]\nattitude_deg = [0.0, 40.0, 0.0]\n[target]\nattitude_deg = [0.0, 0.0, 0.0]\n",
+            "test",
+        )
+        .unwrap();
+        let task = TaskConfig {
+            scenario: "unused.toml".into(),
+            initial_attitude_deg: AttitudeRange {
+                pitch: [30.0, 50.0],
+                ..Default::default()
+            },
+            target_attitude_deg: AttitudeRange::default(),
+            initial_joint_noise_rad: 0.1,
+            max_body_rate_dps: 0.0,
+            attitude_encoding: AttitudeEncoding::Euler,
+            max_steps: 2000,
+            decimation,
+        };
+        (sc, task)
+    }
+
+    #[test]
+    fn a_decimated_step_holds_the_targets_and_averages_the_rewards() {
+        use rand::SeedableRng;
+        let robot = Robot::a1();
+        let (sc, t1) = short_task(1);
+        let (_, t4) = short_task(4);
+        let rc = RewardConfig::default();
+        let rng = || rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut fine = MdpEnv::new(&robot, &sc, &t1, &rc, &mut rng()).unwrap();
+        let mut coarse = MdpEnv::new(&robot, &sc, &t4, &rc, &mut rng()).unwrap();
+        let action: Vec<f32> = (0..12).map(|k| (k as f32 * 0.37).sin()).collect();
+        let mut rewards = Vec::new();
+        for _ in 0..4 {
+            rewards.push(fine.step(&action).reward.total);
+        }
+        let out = coarse.step(&action);
+        assert_eq!(coarse.steps(), 4, "one decision is four control steps");
+        assert_eq!(fine.sim().joint_positions(), coarse.sim().joint_positions());
+        let mean = rewards.iter().sum::<f64>() / 4.0;
+        assert!((out.reward.total - mean).abs() < 1e-12);
+        assert!(rewards.windows(2).any(|w| w[0] != w[1]), "the state moved");
+        // 0.1 s at 240 Hz is 24 control steps: 6 decisions, the last one ends the episode
+        let mut n = 1;
+        loop {
+            n += 1;
+            if coarse.step(&action).done {
+                break;
+            }
+        }
+        assert_eq!((n, coarse.steps()), (6, 24));
+    }
+
+    #[test]
+    fn a_decimation_outside_its_range_is_refused() {
+        for d in [0, 241] {
+            let (_, task) = short_task(d);
+            let err = task.validate(Path::new(".")).unwrap_err().to_string();
+            assert!(err.contains("decimation"), "{err}");
         }
     }
 

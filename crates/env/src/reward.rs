@@ -18,6 +18,14 @@ pub struct RewardConfig {
     pub self_collision: f64,
     /// Added per joint whose drive torque reverses direction (the seed's r2).
     pub motor_reversal: f64,
+    /// Not in the seed (0, off, by default): `w (|e_before| - |e_after|)` per step, the
+    /// rotation toward the target (rad) times this weight. It is potential-based
+    /// shaping (Ng, Harada and Russell 1999, potential `-w |e|`): its sum over an
+    /// episode is `w (|e_start| - |e_end|)` whatever the path, so it gives credit for
+    /// progress at large errors, where `exp(-e^2)` is flat, without changing which
+    /// maneuver is best.
+    #[serde(default)]
+    pub progress: f64,
 }
 
 impl Default for RewardConfig {
@@ -26,6 +34,7 @@ impl Default for RewardConfig {
             attitude_weights: [1.0, 1.0, 1.0],
             self_collision: -0.03,
             motor_reversal: -0.001,
+            progress: 0.0,
         }
     }
 }
@@ -42,6 +51,7 @@ pub struct RewardState {
     cfg: RewardConfig,
     target: UnitQuaternion<f64>,
     last_sign: [f64; NUM_JOINTS],
+    last_error: Option<f64>,
 }
 
 impl RewardState {
@@ -51,7 +61,14 @@ impl RewardState {
             cfg,
             target,
             last_sign: [0.0; NUM_JOINTS],
+            last_error: None,
         }
+    }
+
+    /// Notes the episode's first attitude, from which the first step's progress counts
+    /// (without it the first step's progress term is 0).
+    pub fn start_from(&mut self, attitude: &UnitQuaternion<f64>) {
+        self.last_error = Some(attitude::error(attitude, &self.target).norm());
     }
 
     /// The target attitude.
@@ -96,11 +113,17 @@ impl RewardState {
             }
         }
         let motor_reversal = self.cfg.motor_reversal * reversals as f64;
+        let now = e.norm();
+        let progress = match self.last_error.replace(now) {
+            Some(before) => self.cfg.progress * (before - now),
+            None => 0.0,
+        };
         RewardTerms {
             attitude: attitude_terms,
             self_collision,
             motor_reversal,
-            total: attitude_terms.iter().sum::<f64>() + self_collision + motor_reversal,
+            progress,
+            total: attitude_terms.iter().sum::<f64>() + self_collision + motor_reversal + progress,
         }
     }
 
@@ -114,7 +137,7 @@ impl RewardState {
 }
 
 /// One step's reward terms.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct RewardTerms {
     /// `w_i exp(-e_i^2)` for roll, pitch, yaw.
     pub attitude: [f64; 3],
@@ -122,6 +145,8 @@ pub struct RewardTerms {
     pub self_collision: f64,
     /// The motor-reversal penalty.
     pub motor_reversal: f64,
+    /// The progress term (0 unless its weight is set).
+    pub progress: f64,
     /// Their sum.
     pub total: f64,
 }
@@ -135,6 +160,7 @@ impl RewardTerms {
             ("r1_yaw".to_string(), self.attitude[2]),
             ("r2_self_collision".to_string(), self.self_collision),
             ("r2_motor_reversal".to_string(), self.motor_reversal),
+            ("shaping_progress".to_string(), self.progress),
             ("total".to_string(), self.total),
         ])
     }
@@ -212,5 +238,34 @@ mod tests {
             + t["r2_self_collision"]
             + t["r2_motor_reversal"];
         assert!((t["total"] - sum).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_progress_term_rewards_turning_toward_the_target_and_telescopes() {
+        let cfg = RewardConfig {
+            progress: 2.0,
+            ..RewardConfig::default()
+        };
+        let mut off = RewardState::new(RewardConfig::default(), UnitQuaternion::identity());
+        let mut r = RewardState::new(cfg, UnitQuaternion::identity());
+        let start = attitude::from_euler([0.0, 100f64.to_radians(), 0.0]);
+        r.start_from(&start);
+        let tau = [0.0; NUM_JOINTS];
+        let mut sum = 0.0;
+        // toward the target, past a detour, and on to 10 deg
+        for pitch in [90.0f64, 95.0, 60.0, 20.0, 10.0] {
+            let q = attitude::from_euler([0.0, pitch.to_radians(), 0.0]);
+            let t = r.compute(&q, false, &tau);
+            assert_eq!(off.compute(&q, false, &tau).progress, 0.0, "off by default");
+            assert!((t.total - t.attitude.iter().sum::<f64>() - t.progress).abs() < 1e-12);
+            sum += t.progress;
+        }
+        // the sum is the weight times the error removed, whatever the path
+        assert!((sum - 2.0 * 90f64.to_radians()).abs() < 1e-9, "{sum}");
+        let back = attitude::from_euler([0.0, 30f64.to_radians(), 0.0]);
+        assert!(
+            r.compute(&back, false, &tau).progress < 0.0,
+            "turning away costs"
+        );
     }
 }

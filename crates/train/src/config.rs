@@ -14,13 +14,14 @@ use crate::TrainError;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RunConfig {
-    /// Environment steps to train for.
+    /// Control steps (simulated time at the scenario's control rate) to train for.
     pub total_steps: u64,
-    /// Steps per PPO update (the seed's batch, 48,000).
+    /// Control steps per PPO update (the seed's batch, 48,000); a PPO batch holds
+    /// `batch_steps / task.decimation` transitions.
     #[serde(default = "default_batch")]
     pub batch_steps: usize,
-    /// Parallel environments; each runs `batch_steps / envs` steps per update,
-    /// starting fresh episodes at every update.
+    /// Parallel environments; each runs `batch_steps / envs` control steps per
+    /// update, starting fresh episodes at every update.
     pub envs: usize,
     /// Worker threads for rollouts (0: every core).
     #[serde(default)]
@@ -109,10 +110,11 @@ impl TrainConfig {
         let scenario = self.task.validate(base).map_err(|e| e.to_string())?;
         self.ppo.validate().map_err(|e| e.to_string())?;
         let r = &self.run;
-        if r.envs == 0 || r.batch_steps == 0 || r.batch_steps % r.envs != 0 {
+        let per_update = r.envs * self.task.decimation;
+        if r.envs == 0 || r.batch_steps == 0 || r.batch_steps % per_update != 0 {
             return Err(format!(
-                "run: batch_steps ({}) must be a positive multiple of envs ({})",
-                r.batch_steps, r.envs
+                "run: batch_steps ({}) must be a positive multiple of envs x task.decimation ({} x {})",
+                r.batch_steps, r.envs, self.task.decimation
             ));
         }
         if r.total_steps == 0 || r.checkpoint_every == 0 {
@@ -132,7 +134,11 @@ impl TrainConfig {
         let w = &self.reward.attitude_weights;
         if !w
             .iter()
-            .chain([&self.reward.self_collision, &self.reward.motor_reversal])
+            .chain([
+                &self.reward.self_collision,
+                &self.reward.motor_reversal,
+                &self.reward.progress,
+            ])
             .all(|x| x.is_finite())
         {
             return Err("reward: weights must be finite".into());
@@ -145,8 +151,9 @@ impl TrainConfig {
         self.run.reward_scale.unwrap_or(1.0 - self.ppo.gamma)
     }
 
-    /// Steps each environment runs per update.
+    /// Policy decisions (PPO transitions) each environment makes per update:
+    /// `batch_steps` counts control steps, `decimation` of them per decision.
     pub fn steps_per_env(&self) -> usize {
-        self.run.batch_steps / self.run.envs
+        self.run.batch_steps / (self.run.envs * self.task.decimation)
     }
 }

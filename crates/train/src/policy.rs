@@ -21,6 +21,10 @@ pub struct PolicyController {
     name: String,
     sample: Option<ChaCha8Rng>,
     obs: Vec<f32>,
+    /// Control steps per decision, and the targets held between decisions.
+    decimation: usize,
+    held: Option<[f64; NUM_JOINTS]>,
+    tick: usize,
 }
 
 impl PolicyController {
@@ -82,8 +86,18 @@ impl PolicyController {
                 scenario.control_hz
             )));
         }
+        // policies written before decimation existed act at every control step
+        let decimation = match meta.get("decimation") {
+            None => 1,
+            Some(d) => d.parse::<usize>().ok().filter(|d| *d >= 1).ok_or_else(|| {
+                TrainError::Policy(format!("policy {shown}: bad decimation {d:?}"))
+            })?,
+        };
         Ok(Self {
             policy,
+            decimation,
+            held: None,
+            tick: 0,
             robot: robot.clone(),
             target: attitude::from_euler(scenario.target.attitude_deg.map(f64::to_radians)),
             encoding,
@@ -107,6 +121,28 @@ impl PolicyController {
 
 impl Controller for PolicyController {
     fn targets(&mut self, frame: &Frame) -> [f64; NUM_JOINTS] {
+        // a new episode restarts at t = 0: decide afresh there
+        if frame.t == 0.0 {
+            self.tick = 0;
+        }
+        let tick = self.tick;
+        self.tick += 1;
+        if let Some(held) = self.held.filter(|_| tick % self.decimation != 0) {
+            return held;
+        }
+        let t = self.decide(frame);
+        self.held = Some(t);
+        t
+    }
+
+    fn describe(&self) -> String {
+        format!("policy {}", self.name)
+    }
+}
+
+impl PolicyController {
+    /// The policy's targets for one frame's state.
+    fn decide(&mut self, frame: &Frame) -> [f64; NUM_JOINTS] {
         let [w, x, y, z] = frame.quat_wxyz;
         let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
         observe(
@@ -126,9 +162,5 @@ impl Controller for PolicyController {
             // a loaded, checked network does not fail on a finite observation; hold still if it does
             Err(_) => self.robot.nominal_pose(),
         }
-    }
-
-    fn describe(&self) -> String {
-        format!("policy {}", self.name)
     }
 }

@@ -207,6 +207,7 @@ pub fn policy_metadata(
         ("joint_names".into(), JOINT_NAMES.join(",")),
         ("joint_ranges".into(), robot.limits.iter().map(|l| format!("{}:{}", l.lower, l.upper)).collect::<Vec<_>>().join(",")),
         ("control_hz".into(), loaded.scenario.control_hz.to_string()),
+        ("decimation".into(), cfg.task.decimation.to_string()),
         ("planar".into(), loaded.scenario.planar.to_string()),
         ("training_config".into(), loaded.text.clone()),
         ("training_steps".into(), steps.to_string()),

@@ -152,3 +152,46 @@ fn bad_configs_and_foreign_checkpoints_are_refused() {
         .to_string()
         .contains("no checkpoint"));
 }
+
+/// Collects the PD targets in force at every frame.
+struct Targets(Vec<[f64; 12]>);
+
+impl astrodog_env::FrameSink for Targets {
+    fn frame(
+        &mut self,
+        _: &astrodog_sim::Sim,
+        rec: &astrodog_env::StepRecord<'_>,
+    ) -> astrodog_sim::Result<()> {
+        self.0.push(rec.frame.targets);
+        Ok(())
+    }
+}
+
+#[test]
+fn a_decimated_policy_trains_in_control_steps_and_holds_its_targets() {
+    let dir = tmp("decimation");
+    let cfg = tiny_config(&dir, "");
+    let text = std::fs::read_to_string(&cfg)
+        .unwrap()
+        .replace("[ppo]", "decimation = 4\n\n[ppo]");
+    std::fs::write(&cfg, &text).unwrap();
+    let out = dir.join("run");
+    run(&cfg, &out, None, false).unwrap();
+    // 96 control steps per update are 4 envs x 6 decisions of 4 steps
+    let steps: Vec<u64> = read_metrics(&out).iter().map(|r| r.steps).collect();
+    assert_eq!(steps, [96, 192, 288]);
+    let robot = Robot::a1();
+    let sc = astrodog_sim::Scenario::from_file(repo("tests/scenarios/pitch30_2s.toml")).unwrap();
+    let mut c = PolicyController::load(&out.join("policy.safetensors"), &robot, &sc).unwrap();
+    assert_eq!(c.metadata()["decimation"], "4");
+    let init = sc.initial_state(&robot).unwrap();
+    let sim = astrodog_sim::Sim::new(robot, sc.sim_config(None), &init).unwrap();
+    let mut ep = astrodog_env::Episode::new(sim, sc);
+    let mut sink = Targets(Vec::new());
+    astrodog_env::run_episode(&mut ep, &mut c, Default::default(), &mut [&mut sink]).unwrap();
+    // frame i carries the targets chosen at step i - 1; new ones only every 4th step
+    let t = &sink.0[1..];
+    let changes: Vec<usize> = (1..t.len()).filter(|&i| t[i] != t[i - 1]).collect();
+    assert!(!changes.is_empty(), "the policy moves the joints");
+    assert!(changes.iter().all(|i| i % 4 == 0), "{changes:?}");
+}
