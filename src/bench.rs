@@ -202,3 +202,131 @@ pub fn run(robot: Robot, json: bool, seconds: f64) -> Result<()> {
     }
     Ok(())
 }
+
+/// One rollout measurement of `bench --training`.
+#[derive(Serialize)]
+struct RolloutMeasure {
+    threads: usize,
+    /// Control steps per wall second over the measured rollouts.
+    steps_per_s: f64,
+    /// Policy decisions (PPO transitions) per wall second.
+    decisions_per_s: f64,
+    /// Share of the workers' time spent stepping physics.
+    physics_share: f64,
+    /// Share spent in inference.
+    inference_share: f64,
+    /// Wall seconds of one PPO update of the batch on this many threads.
+    update_s: f64,
+    /// Share of a whole training cycle (rollout then update) spent stepping physics.
+    physics_share_of_cycle: f64,
+}
+
+#[derive(Serialize)]
+struct TrainingReport {
+    machine: String,
+    config: String,
+    batch_steps: usize,
+    decimation: usize,
+    updates: usize,
+    runs: Vec<RolloutMeasure>,
+    /// Rollout throughput of the most threads over one thread's.
+    speedup: f64,
+}
+
+/// `astrodog bench --training CONFIG`: rollout throughput and PPO update time of a
+/// training config on 1 thread and on every core, with a freshly initialised policy.
+pub fn training(robot: Robot, config: &std::path::Path, updates: usize, json: bool) -> Result<()> {
+    use astrodog_ppo::Ppo;
+    use astrodog_train::{rollout, TrainConfig};
+    anyhow::ensure!(
+        (1..=100).contains(&updates),
+        "--updates must be in [1, 100]"
+    );
+    let loaded = TrainConfig::load(config)?;
+    let cfg = &loaded.config;
+    let obs_dim = astrodog_env::observation_len(cfg.task.attitude_encoding);
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let mut runs = Vec::new();
+    let mut counts = vec![1usize];
+    if cores > 1 {
+        counts.push(cores);
+    }
+    for threads in counts {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()?;
+        let mut ppo = Ppo::new(
+            obs_dim,
+            astrodog_sim::NUM_JOINTS,
+            cfg.ppo.clone(),
+            cfg.run.seed,
+        )?;
+        let (mut wall, mut physics, mut inference, mut update) = (0.0, 0.0, 0.0, 0.0);
+        for u in 0..updates {
+            let (batch, stats) =
+                rollout::collect(&ppo, &robot, &loaded.scenario, cfg, u as u64, &pool)?;
+            wall += stats.wall_s;
+            physics += stats.physics_s;
+            inference += stats.inference_s;
+            let t = Instant::now();
+            pool.install(|| ppo.update(&batch, 0.0))?;
+            update += t.elapsed().as_secs_f64();
+        }
+        let worker_s = wall * threads as f64;
+        let steps = (cfg.run.batch_steps * updates) as f64;
+        runs.push(RolloutMeasure {
+            threads,
+            steps_per_s: steps / wall,
+            decisions_per_s: steps / cfg.task.decimation as f64 / wall,
+            physics_share: physics / worker_s,
+            inference_share: inference / worker_s,
+            update_s: update / updates as f64,
+            physics_share_of_cycle: physics / threads as f64 / (wall + update),
+        });
+    }
+    let speedup = runs.last().map_or(1.0, |r| r.steps_per_s) / runs[0].steps_per_s;
+    let report = TrainingReport {
+        machine: format!("{cores} cores available"),
+        config: config.display().to_string(),
+        batch_steps: cfg.run.batch_steps,
+        decimation: cfg.task.decimation,
+        updates,
+        runs,
+        speedup,
+    };
+    if json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        println!(
+            "{} ({} control steps per batch, decimation {}, {} updates, {})",
+            report.config, report.batch_steps, report.decimation, updates, report.machine
+        );
+        println!(
+            "{:>7} {:>12} {:>12} {:>9} {:>10} {:>10} {:>13}",
+            "threads",
+            "steps/s",
+            "decisions/s",
+            "physics",
+            "inference",
+            "update s",
+            "physics/cycle"
+        );
+        for r in &report.runs {
+            println!(
+                "{:>7} {:>12.0} {:>12.0} {:>8.0}% {:>9.1}% {:>10.3} {:>12.0}%",
+                r.threads,
+                r.steps_per_s,
+                r.decisions_per_s,
+                r.physics_share * 100.0,
+                r.inference_share * 100.0,
+                r.update_s,
+                r.physics_share_of_cycle * 100.0
+            );
+        }
+        println!(
+            "rollout speed-up, {cores} threads over 1: {:.2}x",
+            report.speedup
+        );
+    }
+    Ok(())
+}

@@ -54,6 +54,26 @@ pub struct EvalArgs {
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
+    /// Also draw attitude error against time (PNG) for up to 12 of the episodes,
+    /// evenly spread over the set.
+    #[arg(long)]
+    plot: Option<PathBuf>,
+}
+
+/// Collects one episode's per-axis attitude error against time for the plot.
+struct ErrorTrace {
+    target: nalgebra::UnitQuaternion<f64>,
+    axes: [Vec<(f64, f64)>; 3],
+}
+
+impl astrodog_env::FrameSink for ErrorTrace {
+    fn frame(&mut self, _: &Sim, rec: &astrodog_env::StepRecord<'_>) -> astrodog_sim::Result<()> {
+        let e = astrodog_env::attitude_error(rec.frame, &self.target);
+        for (k, a) in self.axes.iter_mut().enumerate() {
+            a.push((rec.frame.t, e[k].to_degrees()));
+        }
+        Ok(())
+    }
 }
 
 /// Runs `train`, with a progress bar, and saves a checkpoint on Ctrl-C.
@@ -165,6 +185,14 @@ pub fn eval_cmd(args: EvalArgs, robot: Robot) -> Result<()> {
         .map(Scenario::from_file)
         .collect::<Result<_, _>>()?;
     let mut episodes = Vec::new();
+    let total = scenarios.len() * args.episodes;
+    let plotted = total.min(12);
+    // episode indices drawn in the plot, evenly spread over the set
+    let in_plot = |i: usize| {
+        args.plot.is_some() && (0..plotted).any(|k| k * (total - 1) / (plotted - 1).max(1) == i)
+    };
+    let mut curves: Vec<plot::Curve> = Vec::new();
+    let mut tolerance: f64 = 0.0;
     for sc in &scenarios {
         if sc.success.is_none() {
             bail!(
@@ -186,12 +214,32 @@ pub fn eval_cmd(args: EvalArgs, robot: Robot) -> Result<()> {
             let init = sc.initial_state(&robot)?;
             let sim = Sim::new(robot.clone(), sc.sim_config(fidelity), &init)?;
             let mut episode = Episode::new(sim, sc.clone());
+            let mut trace = ErrorTrace {
+                target: astrodog_sim::attitude::from_euler(
+                    sc.target.attitude_deg.map(f64::to_radians),
+                ),
+                axes: Default::default(),
+            };
+            let traced = in_plot(episodes.len());
+            let mut sinks: Vec<&mut dyn astrodog_env::FrameSink> = Vec::new();
+            if traced {
+                sinks.push(&mut trace);
+            }
             let summary = run_episode(
                 &mut episode,
                 controller.as_mut(),
                 RewardConfig::default(),
-                &mut [],
+                &mut sinks,
             )?;
+            if traced {
+                let [r, p, y] = sc.initial.attitude_deg;
+                let [tr, tp, ty] = sc.target.attitude_deg;
+                curves.push((
+                    format!("{r:.0}/{p:.0}/{y:.0} -> {tr:.0}/{tp:.0}/{ty:.0}"),
+                    trace.axes,
+                ));
+                tolerance = tolerance.max(sc.success.as_ref().map_or(0.0, |s| s.tolerance_deg));
+            }
             episodes.push(EvalEpisode {
                 scenario: sc.name.clone(),
                 episode: ep,
@@ -209,6 +257,18 @@ pub fn eval_cmd(args: EvalArgs, robot: Robot) -> Result<()> {
         for (m, x) in mean_err.iter_mut().zip(e.summary.final_error_deg) {
             *m += x.abs() / n;
         }
+    }
+    if let Some(path) = &args.plot {
+        let title = format!(
+            "{}: {} of {} episodes{}",
+            args.policy,
+            curves.len(),
+            total,
+            args.fidelity
+                .as_ref()
+                .map_or(String::new(), |f| format!(", {f} fidelity"))
+        );
+        plot::attitude_plot(&curves, &title, tolerance, path)?;
     }
     let report = EvalReport {
         policy: args.policy.clone(),

@@ -57,6 +57,13 @@ enum Command {
         /// Simulated seconds per measurement.
         #[arg(long, default_value_t = 8.0)]
         seconds: f64,
+        /// Instead: rollout throughput and PPO update time of this training config, on
+        /// one thread and on every core.
+        #[arg(long)]
+        training: Option<PathBuf>,
+        /// Updates per measurement with --training.
+        #[arg(long, default_value_t = 3)]
+        updates: usize,
     },
     /// Train a policy with PPO.
     Train(learn::TrainArgs),
@@ -144,7 +151,12 @@ fn main() -> ExitCode {
             json,
             urdf,
             seconds,
-        } => load_robot(&urdf).and_then(|r| bench::run(r, json, seconds)),
+            training,
+            updates,
+        } => load_robot(&urdf).and_then(|r| match training {
+            Some(cfg) => bench::training(r, &cfg, updates, json),
+            None => bench::run(r, json, seconds),
+        }),
         Command::Serve(args) => serve::run(args),
         Command::Train(args) => {
             load_robot(&PathBuf::from("urdf/a1.urdf")).and_then(|r| learn::train_cmd(args, r))

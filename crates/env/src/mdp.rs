@@ -20,6 +20,7 @@ pub enum AttitudeEncoding {
     Euler,
     /// Without any wrap-around: the first two columns of the rotation matrix of
     /// `target^-1 * attitude` (the body x and y axes in the target frame), 6 values.
+    #[serde(rename = "rotation_6d")]
     Rotation6d,
 }
 
@@ -534,6 +535,14 @@ mod tests {
             }
         }
         assert_eq!((n, coarse.steps()), (6, 24));
+    }
+
+    #[test]
+    fn encodings_parse_by_the_names_files_carry() {
+        for e in [AttitudeEncoding::Euler, AttitudeEncoding::Rotation6d] {
+            let v: AttitudeEncoding = serde_json::from_str(&format!("{:?}", e.name())).unwrap();
+            assert_eq!(v, e);
+        }
     }
 
     #[test]

@@ -83,68 +83,74 @@ pub fn training_curve(
     root.present().map_err(err)
 }
 
-/// One curve of an attitude plot: a label and `(t, angle deg)` points.
-pub type Curve = (String, Vec<(f64, f64)>);
+/// One episode of an attitude plot: a label and, per axis (roll, pitch, yaw),
+/// `(t s, error deg)` points.
+pub type Curve = (String, [Vec<(f64, f64)>; 3]);
 
-/// Angle against time for several runs, with a tolerance band around `target`.
+/// Attitude error against time for several episodes, one panel per axis (roll, pitch,
+/// yaw, the error being the rotation vector's component toward the target), with the
+/// success tolerance as a band around zero.
 pub fn attitude_plot(
     curves: &[Curve],
     title: &str,
-    y_label: &str,
-    target: f64,
     tolerance: f64,
     path: &Path,
 ) -> Result<(), TrainError> {
     fonts();
-    let root = BitMapBackend::new(path, (900, 500)).into_drawing_area();
+    let root = BitMapBackend::new(path, (1000, 900)).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
+    let root = root.titled(title, ("sans-serif", 24)).map_err(err)?;
+    let panels = root.split_evenly((3, 1));
     let t_max = curves
         .iter()
-        .flat_map(|c| c.1.iter().map(|p| p.0))
+        .flat_map(|c| c.1.iter().flat_map(|a| a.iter().map(|p| p.0)))
         .fold(1e-6, f64::max);
-    let (lo, hi) = curves
-        .iter()
-        .flat_map(|c| c.1.iter().map(|p| p.1))
-        .fold((target - tolerance, target + tolerance), |(a, b), y| {
-            (a.min(y), b.max(y))
-        });
-    let pad = (hi - lo) * 0.05 + 1.0;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 22))
-        .margin(12)
-        .x_label_area_size(35)
-        .y_label_area_size(55)
-        .build_cartesian_2d(0.0..t_max, lo - pad..hi + pad)
-        .map_err(err)?;
-    chart
-        .configure_mesh()
-        .x_desc("t (s)")
-        .y_desc(y_label)
-        .draw()
-        .map_err(err)?;
-    chart
-        .draw_series(std::iter::once(Rectangle::new(
-            [(0.0, target - tolerance), (t_max, target + tolerance)],
-            RGBColor(200, 230, 200).filled(),
-        )))
-        .map_err(err)?;
-    for (i, (label, pts)) in curves.iter().enumerate() {
-        let color = Palette99::pick(i).to_rgba();
+    for (axis, (area, name)) in panels.iter().zip(["roll", "pitch", "yaw"]).enumerate() {
+        let (lo, hi) = curves
+            .iter()
+            .flat_map(|c| c.1[axis].iter().map(|p| p.1))
+            .fold((-tolerance, tolerance), |(a, b), y| (a.min(y), b.max(y)));
+        let pad = (hi - lo) * 0.05 + 1.0;
+        let mut chart = ChartBuilder::on(area)
+            .margin(10)
+            .x_label_area_size(30)
+            .y_label_area_size(55)
+            .build_cartesian_2d(0.0..t_max, lo - pad..hi + pad)
+            .map_err(err)?;
         chart
-            .draw_series(LineSeries::new(pts.iter().copied(), color.stroke_width(2)))
-            .map_err(err)?
-            .label(label.as_str())
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 16, y)], color.stroke_width(2))
-            });
-    }
-    if curves.len() <= 16 {
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
+            .configure_mesh()
+            .x_desc("t (s)")
+            .y_desc(format!("{name} error (deg)"))
             .draw()
             .map_err(err)?;
+        chart
+            .draw_series(std::iter::once(Rectangle::new(
+                [(0.0, -tolerance), (t_max, tolerance)],
+                RGBColor(200, 230, 200).filled(),
+            )))
+            .map_err(err)?;
+        for (i, (label, axes)) in curves.iter().enumerate() {
+            let color = Palette99::pick(i).to_rgba();
+            chart
+                .draw_series(LineSeries::new(
+                    axes[axis].iter().copied(),
+                    color.stroke_width(2),
+                ))
+                .map_err(err)?
+                .label(label.as_str())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 16, y)], color.stroke_width(2))
+                });
+        }
+        if axis == 0 && curves.len() <= 16 {
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::UpperRight)
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .draw()
+                .map_err(err)?;
+        }
     }
     root.present().map_err(err)
 }
