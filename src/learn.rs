@@ -154,6 +154,14 @@ struct EvalReport {
     episodes: Vec<EvalEpisode>,
     success_rate: f64,
     mean_final_error_deg: [f64; 3],
+    /// The largest start-to-target angle among the successful episodes (deg).
+    largest_corrected_deg: f64,
+    /// Time from which the attitude stays within the tolerance, over the successful
+    /// episodes: mean and worst (s).
+    mean_time_to_tolerance_s: f64,
+    worst_time_to_tolerance_s: f64,
+    /// The largest error on an axis the maneuver does not turn, over every episode (deg).
+    max_cross_axis_error_deg: f64,
 }
 
 fn scenario_files(path: &Path) -> Result<Vec<PathBuf>> {
@@ -185,6 +193,7 @@ pub fn eval_cmd(args: EvalArgs, robot: Robot) -> Result<()> {
         .map(Scenario::from_file)
         .collect::<Result<_, _>>()?;
     let mut episodes = Vec::new();
+    let mut angles = Vec::new();
     let total = scenarios.len() * args.episodes;
     let plotted = total.min(12);
     // episode indices drawn in the plot, evenly spread over the set
@@ -240,6 +249,12 @@ pub fn eval_cmd(args: EvalArgs, robot: Robot) -> Result<()> {
                 ));
                 tolerance = tolerance.max(sc.success.as_ref().map_or(0.0, |s| s.tolerance_deg));
             }
+            let q = |d: [f64; 3]| astrodog_sim::attitude::from_euler(d.map(f64::to_radians));
+            angles.push(
+                q(sc.initial.attitude_deg)
+                    .angle_to(&q(sc.target.attitude_deg))
+                    .to_degrees(),
+            );
             episodes.push(EvalEpisode {
                 scenario: sc.name.clone(),
                 episode: ep,
@@ -270,12 +285,25 @@ pub fn eval_cmd(args: EvalArgs, robot: Robot) -> Result<()> {
         );
         plot::attitude_plot(&curves, &title, tolerance, path)?;
     }
+    let won: Vec<(f64, f64)> = episodes
+        .iter()
+        .zip(&angles)
+        .filter(|(e, _)| e.summary.success == Some(true))
+        .map(|(e, a)| (*a, e.summary.time_to_tolerance_s.unwrap_or(f64::NAN)))
+        .collect();
     let report = EvalReport {
         policy: args.policy.clone(),
         fidelity: args.fidelity.clone(),
-        episodes,
         success_rate: successes / n,
         mean_final_error_deg: mean_err,
+        largest_corrected_deg: won.iter().map(|w| w.0).fold(0.0, f64::max),
+        mean_time_to_tolerance_s: won.iter().map(|w| w.1).sum::<f64>() / won.len().max(1) as f64,
+        worst_time_to_tolerance_s: won.iter().map(|w| w.1).fold(0.0, f64::max),
+        max_cross_axis_error_deg: episodes
+            .iter()
+            .map(|e| e.summary.max_cross_axis_error_deg)
+            .fold(0.0, f64::max),
+        episodes,
     };
     if args.json {
         println!("{}", serde_json::to_string(&report)?);
@@ -296,9 +324,13 @@ pub fn eval_cmd(args: EvalArgs, robot: Robot) -> Result<()> {
             );
         }
         println!(
-            "success rate {:.1}% over {} episodes",
+            "success rate {:.1}% over {} episodes; largest angle corrected {:.0} deg; within tolerance after {:.2} s on average, {:.2} s at worst; largest cross-axis error {:.1} deg",
             report.success_rate * 100.0,
-            report.episodes.len()
+            report.episodes.len(),
+            report.largest_corrected_deg,
+            report.mean_time_to_tolerance_s,
+            report.worst_time_to_tolerance_s,
+            report.max_cross_axis_error_deg
         );
     }
     Ok(())

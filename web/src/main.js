@@ -371,7 +371,14 @@ function chooseDefaults() {
   if (!has(scenario)) scenario = trained.length && has('pitch') ? 'pitch' : has('cat_righting') ? 'cat_righting' : [...app.scenarios.keys()][0];
   let policy = params.get('policy');
   if (!hasPolicy(policy)) {
-    policy = trained.length ? trained[0].id : hasPolicy(`script/${scenario}`) ? `script/${scenario}` : 'zero';
+    // the scenario's own trained policy (policy/pitch for pitch), else any trained one
+    policy = hasPolicy(`policy/${scenario}`)
+      ? `policy/${scenario}`
+      : trained.length
+        ? trained[0].id
+        : hasPolicy(`script/${scenario}`)
+          ? `script/${scenario}`
+          : 'zero';
   }
   $('scenario').value = scenario;
   $('policy').value = policy;

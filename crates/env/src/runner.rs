@@ -39,6 +39,9 @@ pub struct EpisodeSummary {
     /// First time at which every axis is within the scenario's tolerance and stays
     /// so until the end (s), if any.
     pub time_to_tolerance_s: Option<f64>,
+    /// Largest error on the axes the maneuver does not turn (start equals target there)
+    /// over the whole episode (deg); 0 when every axis turns.
+    pub max_cross_axis_error_deg: f64,
     /// Whether the scenario's success criterion holds (None without a criterion).
     pub success: Option<bool>,
     /// Sum of rewards.
@@ -87,6 +90,7 @@ pub fn run_episode(
     let mut max_err = [0.0f64; 3];
     let mut within_since: Option<f64> = None;
     let mut cross_ok = true;
+    let mut cross_max: f64 = 0.0;
     let turned: [bool; 3] = std::array::from_fn(|k| {
         (sc.initial.attitude_deg[k] - sc.target.attitude_deg[k]).abs() > 1e-9
     });
@@ -108,6 +112,11 @@ pub fn run_episode(
         }
         let e = attitude_error(&frame, &episode.target).map(f64::to_degrees);
         last_err = [e.x, e.y, e.z];
+        for k in 0..3 {
+            if !turned[k] {
+                cross_max = cross_max.max(last_err[k].abs());
+            }
+        }
         for k in 0..3 {
             max_err[k] = max_err[k].max(last_err[k].abs());
         }
@@ -145,6 +154,7 @@ pub fn run_episode(
         final_error_deg: last_err,
         max_error_deg: max_err,
         time_to_tolerance_s: within_since,
+        max_cross_axis_error_deg: cross_max,
         success,
         total_reward,
         self_collision_steps: collision_steps,
