@@ -183,3 +183,15 @@ test('links in self-collision are highlighted', async () => {
   await page.screenshot({ path: path.join(shotDir, 'serve-collision.png') });
   assert.deepEqual(pageErrors, [], 'no errors on the page');
 });
+
+test('by default the page flies the shipped pitch policy from 140 deg to level', async () => {
+  await page.goto(`${url}?speed=10`);
+  await waitFor((s) => s.connected, 'the page to connect');
+  assert.equal(await page.locator('#scenario').inputValue(), 'pitch');
+  assert.equal(await page.locator('#policy').inputValue(), 'policy/pitch');
+  const s = await waitFor((s) => s.ended, 'the episode to end', 60000);
+  assert.ok(s.t > 7.9, `the whole 8 s ran: ${s.t}`);
+  assert.ok(Math.abs(s.pitch) < 10, `level within 10 deg at the end: ${s.pitch}`);
+  mkdirSync(shotDir, { recursive: true });
+  await page.screenshot({ path: path.join(shotDir, 'serve-pitch-policy.png') });
+});

@@ -1,0 +1,63 @@
+//! The shipped policies on the public evaluation sets (tests/scenarios/eval/): each
+//! reaches its success target in the `fast` fidelity it trained in, and loses no more
+//! than 5 points when the same set runs in `accurate`.
+
+mod common;
+
+use astrodog_env::{run_episode, Episode, RewardConfig};
+use astrodog_sim::{Fidelity, Scenario, Sim};
+use astrodog_train::PolicyController;
+use common::{repo, robot};
+use rayon::prelude::*;
+
+/// Successes and episodes of a policy on an evaluation set.
+fn evaluate(policy: &str, set: &str, fidelity: Fidelity) -> (usize, usize) {
+    let robot = robot();
+    let mut files: Vec<_> = std::fs::read_dir(repo(&format!("tests/scenarios/eval/{set}")))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    files.sort();
+    assert!(!files.is_empty(), "no scenarios in the {set} set");
+    let path = repo(&format!("policies/{policy}.safetensors"));
+    let wins = files
+        .par_iter()
+        .filter(|f| {
+            let sc = Scenario::from_file(f).unwrap();
+            let mut c = PolicyController::load(&path, &robot, &sc).unwrap();
+            let init = sc.initial_state(&robot).unwrap();
+            let sim = Sim::new(robot.clone(), sc.sim_config(Some(fidelity)), &init).unwrap();
+            let mut ep = Episode::new(sim, sc);
+            let s = run_episode(&mut ep, &mut c, RewardConfig::default(), &mut []).unwrap();
+            s.success == Some(true)
+        })
+        .count();
+    (wins, files.len())
+}
+
+/// Asserts the targets of a policy on its set: `target` in fast, within 5 points of
+/// that in accurate.
+fn check(policy: &str, set: &str, target: f64) {
+    let (fast, n) = evaluate(policy, set, Fidelity::Fast);
+    let (accurate, _) = evaluate(policy, set, Fidelity::Accurate);
+    let rate = |k: usize| k as f64 / n as f64;
+    assert!(
+        rate(fast) >= target,
+        "{policy}: {fast} of {n} in fast, below the target {target}"
+    );
+    assert!(
+        rate(accurate) >= rate(fast) - 0.05,
+        "{policy}: {accurate} of {n} in accurate against {fast} in fast"
+    );
+}
+
+#[test]
+fn pitch_policy_rights_the_robot_from_every_start_of_its_set() {
+    check("pitch", "pitch", 0.95);
+}
+
+#[test]
+fn roll_policy_levels_the_robot_with_small_cross_axis_errors() {
+    check("roll", "roll", 0.95);
+}
