@@ -61,3 +61,8 @@ fn pitch_policy_rights_the_robot_from_every_start_of_its_set() {
 fn roll_policy_levels_the_robot_with_small_cross_axis_errors() {
     check("roll", "roll", 0.95);
 }
+
+#[test]
+fn yaw_policy_turns_the_heading_with_pitch_and_roll_held() {
+    check("yaw", "yaw", 0.95);
+}
