@@ -160,7 +160,8 @@ struct EvalReport {
     /// episodes: mean and worst (s).
     mean_time_to_tolerance_s: f64,
     worst_time_to_tolerance_s: f64,
-    /// The largest error on an axis the maneuver does not turn, over every episode (deg).
+    /// The largest error on an axis the maneuver does not turn, over the episodes that
+    /// turn at all (deg).
     max_cross_axis_error_deg: f64,
 }
 
@@ -299,9 +300,12 @@ pub fn eval_cmd(args: EvalArgs, robot: Robot) -> Result<()> {
         largest_corrected_deg: won.iter().map(|w| w.0).fold(0.0, f64::max),
         mean_time_to_tolerance_s: won.iter().map(|w| w.1).sum::<f64>() / won.len().max(1) as f64,
         worst_time_to_tolerance_s: won.iter().map(|w| w.1).fold(0.0, f64::max),
+        // an episode whose start is its target turns no axis: nothing is cross-axis there
         max_cross_axis_error_deg: episodes
             .iter()
-            .map(|e| e.summary.max_cross_axis_error_deg)
+            .zip(&angles)
+            .filter(|(_, a)| **a > 1e-9)
+            .map(|(e, _)| e.summary.max_cross_axis_error_deg)
             .fold(0.0, f64::max),
         episodes,
     };

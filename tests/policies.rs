@@ -66,3 +66,8 @@ fn roll_policy_levels_the_robot_with_small_cross_axis_errors() {
 fn yaw_policy_turns_the_heading_with_pitch_and_roll_held() {
     check("yaw", "yaw", 0.95);
 }
+
+#[test]
+fn airbearing_policy_levels_the_planar_platform() {
+    check("airbearing", "airbearing", 0.95);
+}
