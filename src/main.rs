@@ -9,10 +9,11 @@ use clap::{Parser, Subcommand};
 use astrodog_env::{
     run_episode, Controller, Episode, RewardConfig, ScriptController, TrajectoryWriter, ZeroPolicy,
 };
-use astrodog_sim::{Fidelity, Robot, Scenario, Script, Sim};
+use astrodog_sim::{Fidelity, InitialState, Robot, Scenario, Script, Sim};
 
 mod bench;
 mod learn;
+mod record;
 mod serve;
 
 /// astrodog: a quadruped that rights itself in mid-air on an asteroid.
@@ -71,6 +72,8 @@ enum Command {
     Eval(learn::EvalArgs),
     /// Serve the browser visualiser: watch and steer maneuvers live in a browser.
     Serve(serve::ServeArgs),
+    /// Record one episode for the Rerun viewer: an .rrd file, or live to a viewer.
+    Record(record::RecordArgs),
 }
 
 fn load_robot(path: &PathBuf) -> Result<Robot> {
@@ -93,6 +96,26 @@ fn load_policy(spec: &str, robot: &Robot, scenario: &Scenario) -> Result<Box<dyn
     )?))
 }
 
+/// What drives the joints: a script (from the initial joint angles), a policy, or the
+/// zero policy when neither is given.
+fn build_controller(
+    script: Option<&PathBuf>,
+    policy: Option<&str>,
+    robot: &Robot,
+    sc: &Scenario,
+    init: &InitialState,
+) -> Result<Box<dyn Controller>> {
+    Ok(match (script, policy) {
+        (Some(path), _) => Box::new(ScriptController::new(
+            Script::from_file(path)?,
+            init.joints,
+            path.display().to_string(),
+        )),
+        (None, Some(p)) => load_policy(p, robot, sc)?,
+        (None, None) => Box::new(ZeroPolicy::new(robot)),
+    })
+}
+
 fn run(
     scenario: PathBuf,
     policy: Option<String>,
@@ -105,15 +128,7 @@ fn run(
     let sc = Scenario::from_file(&scenario)?;
     let fidelity = fidelity.as_deref().map(Fidelity::parse).transpose()?;
     let init = sc.initial_state(&robot)?;
-    let mut controller: Box<dyn Controller> = match (&script, &policy) {
-        (Some(path), _) => Box::new(ScriptController::new(
-            Script::from_file(path)?,
-            init.joints,
-            path.display().to_string(),
-        )),
-        (None, Some(p)) => load_policy(p, &robot, &sc)?,
-        (None, None) => Box::new(ZeroPolicy::new(&robot)),
-    };
+    let mut controller = build_controller(script.as_ref(), policy.as_deref(), &robot, &sc, &init)?;
     let sim = Sim::new(robot, sc.sim_config(fidelity), &init)?;
     let mut writer = TrajectoryWriter::create(&out, &sim, &sc.name)?;
     let mut episode = Episode::new(sim, sc);
@@ -158,6 +173,7 @@ fn main() -> ExitCode {
             None => bench::run(r, json, seconds),
         }),
         Command::Serve(args) => serve::run(args),
+        Command::Record(args) => record::run(args),
         Command::Train(args) => {
             load_robot(&PathBuf::from("urdf/a1.urdf")).and_then(|r| learn::train_cmd(args, r))
         }

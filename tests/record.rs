@@ -1,0 +1,242 @@
+//! `astrodog record`: a scripted scenario written as a Rerun recording and read back
+//! with Rerun's own loader; bad inputs and outputs refused in one line.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use astrodog_record::{layout, LoadedRecording};
+use common::repo;
+
+fn astrodog(args: &[&str]) -> Output {
+    astrodog_env(args, &[])
+}
+
+fn astrodog_env(args: &[&str], env: &[(&str, &str)]) -> Output {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_astrodog"));
+    cmd.args(args).current_dir(repo(""));
+    for (k, v) in env {
+        cmd.env(k, v);
+    }
+    cmd.output().expect("binary runs")
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("astrodog-record-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    dir.join(name)
+}
+
+/// The repository's cat-righting scenario, cut to `seconds` (a copy in a temp dir).
+fn short_cat_righting(seconds: f64) -> PathBuf {
+    let text = std::fs::read_to_string(repo("tests/scenarios/cat_righting.toml")).expect("read");
+    let mut replaced = 0;
+    let lines: Vec<String> = text
+        .lines()
+        .map(|l| {
+            if l.trim_start().starts_with("duration_s") {
+                replaced += 1;
+                format!("duration_s = {seconds:?}")
+            } else {
+                l.to_string()
+            }
+        })
+        .collect();
+    assert_eq!(replaced, 1, "one duration_s line");
+    let p = tmp(&format!("cat_righting_{seconds}s.toml"));
+    std::fs::write(&p, lines.join("\n")).expect("write");
+    p
+}
+
+/// Asserts a clean failure: non-zero exit, one line on stderr naming `needle`, no panic.
+fn fails_with(out: Output, what: &str, needle: &str) {
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{what} succeeded");
+    assert_ne!(out.status.code(), Some(101), "{what} panicked: {err}");
+    assert!(!err.contains("panicked"), "{what} panicked: {err}");
+    assert_eq!(
+        err.trim_end().lines().count(),
+        1,
+        "{what}: not one line: {err}"
+    );
+    assert!(err.starts_with("error: "), "{what}: {err}");
+    assert!(
+        err.to_lowercase().contains(&needle.to_lowercase()),
+        "{what}: {err:?} does not mention {needle:?}"
+    );
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().expect("utf-8 path")
+}
+
+#[test]
+fn record_writes_a_recording_of_the_same_episode_as_run() {
+    let seconds = 0.5;
+    let scenario = short_cat_righting(seconds);
+    let script = "tests/scenarios/scripts/cat_righting.toml";
+    let rrd = tmp("cat.rrd");
+    let o = astrodog(&[
+        "record",
+        "--scenario",
+        s(&scenario),
+        "--script",
+        script,
+        "--out",
+        s(&rrd),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stderr).contains(s(&rrd)));
+    assert!(!tmp("cat.rrd.partial").exists());
+
+    // the trajectory of `astrodog run` on the same inputs, frame by frame
+    let json = tmp("cat.json");
+    let o = astrodog(&[
+        "run",
+        "--scenario",
+        s(&scenario),
+        "--script",
+        script,
+        "--out",
+        s(&json),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let traj: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).expect("read")).expect("json");
+    let frames = traj["frames"].as_array().expect("frames");
+    let hz = traj["control_hz"].as_f64().expect("control_hz");
+    assert_eq!(frames.len() as f64, seconds * hz + 1.0);
+
+    let r = LoadedRecording::open(&rrd).expect("rerun loads the recording");
+    let n = frames.len() as i64;
+    assert_eq!(r.step_range(), Some((0, n - 1)));
+    let (t0, t1) = r.sim_time_range_s().expect("sim_time");
+    let last_t = frames[frames.len() - 1]["t"].as_f64().expect("t");
+    assert!(t0.abs() < 1e-9 && (t1 - last_t).abs() < 1e-6, "{t0}..{t1}");
+    let paths = r.entity_paths();
+    for p in [
+        "/robot/trunk",
+        "/robot/trunk/visual",
+        "/robot/trunk/FL_hip/FL_thigh/FL_calf/FL_foot",
+        "/robot/trunk/RR_hip/RR_thigh/RR_calf/collision",
+        "/attitude/pitch/actual",
+        "/attitude/pitch/target",
+        "/joints/torque/RL_calf_joint",
+        "/reward/total",
+        "/self_collision/pairs",
+    ] {
+        assert!(paths.iter().any(|q| q == p), "no {p} in {paths:?}");
+    }
+    for (k, axis) in layout::AXES.iter().enumerate() {
+        let got = r.scalars(&format!("/attitude/{axis}/actual"));
+        assert_eq!(got.len(), frames.len(), "{axis}");
+        for (i, (step, v)) in got.iter().enumerate() {
+            assert_eq!(*step, i as i64);
+            let want = frames[i]["euler_deg"][k].as_f64().expect("euler");
+            assert!((v - want).abs() < 1e-9, "{axis} at {i}: {v} vs {want}");
+        }
+    }
+    let trunk = r.transforms("/robot/trunk");
+    assert_eq!(trunk.len(), frames.len());
+    assert_eq!(
+        r.property("astrodog", "scenario_file").as_deref(),
+        Some(s(&scenario))
+    );
+    assert_eq!(
+        r.property("astrodog", "controller_file").as_deref(),
+        Some(script)
+    );
+    let _ = std::fs::remove_file(&rrd);
+    let _ = std::fs::remove_file(&json);
+}
+
+#[test]
+fn record_refuses_bad_inputs_in_one_line() {
+    let scenario = short_cat_righting(0.1);
+    let sc = s(&scenario);
+    let out = tmp("never.rrd");
+    let o = s(&out);
+    fails_with(
+        astrodog(&["record", "--scenario", "nope.toml", "--out", o]),
+        "missing scenario",
+        "nope.toml",
+    );
+    fails_with(
+        astrodog(&[
+            "record",
+            "--scenario",
+            sc,
+            "--policy",
+            "nope.safetensors",
+            "--out",
+            o,
+        ]),
+        "missing policy",
+        "nope.safetensors",
+    );
+    fails_with(
+        astrodog(&[
+            "record",
+            "--scenario",
+            sc,
+            "--script",
+            "nope_script.toml",
+            "--out",
+            o,
+        ]),
+        "missing script",
+        "nope_script.toml",
+    );
+    fails_with(
+        astrodog(&[
+            "record",
+            "--scenario",
+            sc,
+            "--out",
+            "/nonexistent/dir/x.rrd",
+        ]),
+        "unwritable output",
+        "/nonexistent/dir/x.rrd",
+    );
+    let dir = tmp("a_dir.rrd");
+    std::fs::create_dir_all(&dir).expect("dir");
+    fails_with(
+        astrodog(&["record", "--scenario", sc, "--out", s(&dir)]),
+        "output is a directory",
+        "is a directory",
+    );
+    fails_with(
+        astrodog(&["record", "--scenario", sc, "--connect", "not an address"]),
+        "bad viewer address",
+        "invalid viewer address",
+    );
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .expect("free port")
+        .port();
+    fails_with(
+        astrodog(&[
+            "record",
+            "--scenario",
+            sc,
+            "--connect",
+            &format!("127.0.0.1:{port}"),
+        ]),
+        "no viewer listening",
+        "nothing listening",
+    );
+    // no `rerun` executable on PATH: the viewer cannot be spawned
+    let empty = tmp("empty_path");
+    std::fs::create_dir_all(&empty).expect("dir");
+    fails_with(
+        astrodog_env(
+            &["record", "--scenario", sc, "--spawn"],
+            &[("PATH", s(&empty))],
+        ),
+        "spawn without a viewer",
+        "cannot spawn a rerun viewer",
+    );
+    assert!(!out.exists());
+    assert!(!tmp("never.rrd.partial").exists());
+}
