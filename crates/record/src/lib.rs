@@ -22,6 +22,8 @@
 //! The rerun SDK is built without default features: no viewer compiled in and no
 //! analytics.
 
+#![warn(missing_docs)]
+
 mod error;
 pub mod layout;
 mod reader;

@@ -30,7 +30,7 @@ impl LoadedRecording {
             path: path.to_path_buf(),
             reason,
         };
-        let file = std::fs::File::open(&path).map_err(|e| read_err(one_line(e)))?;
+        let file = std::fs::File::open(path).map_err(|e| read_err(one_line(e)))?;
         let bundle = StoreBundle::from_rrd(
             std::io::BufReader::new(file),
             &LogSource::File {
