@@ -28,21 +28,8 @@ struct Cli {
 enum Command {
     /// Simulate one scenario and write its trajectory (JSON).
     Run {
-        /// Scenario file (TOML).
-        #[arg(long)]
-        scenario: PathBuf,
-        /// Policy file, or `zero` for the built-in zero-action policy (the default).
-        #[arg(long, conflicts_with = "script")]
-        policy: Option<String>,
-        /// Scripted joint targets (TOML).
-        #[arg(long)]
-        script: Option<PathBuf>,
-        /// Solver preset, overriding the scenario's: fast or accurate.
-        #[arg(long)]
-        fidelity: Option<String>,
-        /// Robot description.
-        #[arg(long, default_value = "urdf/a1.urdf")]
-        urdf: PathBuf,
+        #[command(flatten)]
+        episode: EpisodeArgs,
         /// Output trajectory file.
         #[arg(long)]
         out: PathBuf,
@@ -74,6 +61,45 @@ enum Command {
     Serve(serve::ServeArgs),
     /// Record one episode for the Rerun viewer: an .rrd file, or live to a viewer.
     Record(record::RecordArgs),
+}
+
+/// What `run` and `record` share: the episode and what drives it.
+#[derive(clap::Args)]
+struct EpisodeArgs {
+    /// Scenario file (TOML).
+    #[arg(long)]
+    scenario: PathBuf,
+    /// Policy file, or `zero` for the built-in zero-action policy (the default).
+    #[arg(long, conflicts_with = "script")]
+    policy: Option<String>,
+    /// Scripted joint targets (TOML).
+    #[arg(long)]
+    script: Option<PathBuf>,
+    /// Solver preset, overriding the scenario's: fast or accurate.
+    #[arg(long)]
+    fidelity: Option<String>,
+    /// Robot description.
+    #[arg(long, default_value = "urdf/a1.urdf")]
+    urdf: PathBuf,
+}
+
+impl EpisodeArgs {
+    /// The simulator at the scenario's start, the scenario and its controller.
+    fn prepare(&self) -> Result<(Sim, Scenario, Box<dyn Controller>)> {
+        let robot = load_robot(&self.urdf)?;
+        let sc = Scenario::from_file(&self.scenario)?;
+        let fidelity = self.fidelity.as_deref().map(Fidelity::parse).transpose()?;
+        let init = sc.initial_state(&robot)?;
+        let controller = build_controller(
+            self.script.as_ref(),
+            self.policy.as_deref(),
+            &robot,
+            &sc,
+            &init,
+        )?;
+        let sim = Sim::new(robot, sc.sim_config(fidelity), &init)?;
+        Ok((sim, sc, controller))
+    }
 }
 
 fn load_robot(path: &PathBuf) -> Result<Robot> {
@@ -116,20 +142,8 @@ fn build_controller(
     })
 }
 
-fn run(
-    scenario: PathBuf,
-    policy: Option<String>,
-    script: Option<PathBuf>,
-    fidelity: Option<String>,
-    urdf: PathBuf,
-    out: PathBuf,
-) -> Result<()> {
-    let robot = load_robot(&urdf)?;
-    let sc = Scenario::from_file(&scenario)?;
-    let fidelity = fidelity.as_deref().map(Fidelity::parse).transpose()?;
-    let init = sc.initial_state(&robot)?;
-    let mut controller = build_controller(script.as_ref(), policy.as_deref(), &robot, &sc, &init)?;
-    let sim = Sim::new(robot, sc.sim_config(fidelity), &init)?;
+fn run(args: EpisodeArgs, out: PathBuf) -> Result<()> {
+    let (sim, sc, mut controller) = args.prepare()?;
     let mut writer = TrajectoryWriter::create(&out, &sim, &sc.name)?;
     let mut episode = Episode::new(sim, sc);
     let summary = run_episode(
@@ -154,14 +168,7 @@ fn run(
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Run {
-            scenario,
-            policy,
-            script,
-            fidelity,
-            urdf,
-            out,
-        } => run(scenario, policy, script, fidelity, urdf, out),
+        Command::Run { episode, out } => run(episode, out),
         Command::Bench {
             json,
             urdf,

@@ -1,34 +1,23 @@
 //! `astrodog record`: one episode as a Rerun recording (the recorder is astrodog-record).
 //!
-//! The episode is built exactly as `astrodog run` builds it and driven by the same
-//! runner; the recorder is one more frame sink, so the recording is never a second
-//! simulation.
+//! The episode is built exactly as `astrodog run` builds it (`EpisodeArgs`) and driven
+//! by the same runner; the recorder is one more frame sink, so the recording is never a
+//! second simulation.
 
 use std::path::PathBuf;
 
 use anyhow::Result;
+#[cfg(feature = "record")]
 use astrodog_env::{run_episode, Episode, RewardConfig};
+#[cfg(feature = "record")]
 use astrodog_record::{Output, Recorder, RecordingMeta};
-use astrodog_sim::{Fidelity, Scenario, Sim};
 
 /// Options of `astrodog record`.
 #[derive(clap::Args)]
+#[cfg_attr(not(feature = "record"), allow(dead_code))]
 pub struct RecordArgs {
-    /// Scenario file (TOML).
-    #[arg(long)]
-    scenario: PathBuf,
-    /// Policy file, or `zero` for the built-in zero-action policy (the default).
-    #[arg(long, conflicts_with = "script")]
-    policy: Option<String>,
-    /// Scripted joint targets (TOML).
-    #[arg(long)]
-    script: Option<PathBuf>,
-    /// Solver preset, overriding the scenario's: fast or accurate.
-    #[arg(long)]
-    fidelity: Option<String>,
-    /// Robot description.
-    #[arg(long, default_value = "urdf/a1.urdf")]
-    urdf: PathBuf,
+    #[command(flatten)]
+    episode: crate::EpisodeArgs,
     /// Output recording (.rrd); open it with `rerun FILE.rrd` (viewer 0.36.3).
     #[arg(long, required_unless_present_any = ["spawn", "connect"], conflicts_with_all = ["spawn", "connect"])]
     out: Option<PathBuf>,
@@ -40,34 +29,33 @@ pub struct RecordArgs {
     connect: Option<String>,
 }
 
+/// Runs `astrodog record` (an error in a build without the `record` feature).
+#[cfg(not(feature = "record"))]
+pub fn run(_args: RecordArgs) -> Result<()> {
+    anyhow::bail!(
+        "this astrodog was built without the `record` feature (Rerun): build it with the \
+         default features"
+    )
+}
+
 /// Runs `astrodog record`.
+#[cfg(feature = "record")]
 pub fn run(args: RecordArgs) -> Result<()> {
-    let robot = crate::load_robot(&args.urdf)?;
-    let sc = Scenario::from_file(&args.scenario)?;
-    let fidelity = args.fidelity.as_deref().map(Fidelity::parse).transpose()?;
-    let init = sc.initial_state(&robot)?;
-    let mut controller = crate::build_controller(
-        args.script.as_ref(),
-        args.policy.as_deref(),
-        &robot,
-        &sc,
-        &init,
-    )?;
-    let sim = Sim::new(robot, sc.sim_config(fidelity), &init)?;
+    let (sim, sc, mut controller) = args.episode.prepare()?;
     let output = match (&args.out, &args.connect) {
         (Some(path), _) => Output::File(path.clone()),
         (None, Some(addr)) => Output::Connect(addr.clone()),
         (None, None) => Output::Spawn,
     };
     let meta = RecordingMeta {
-        scenario_path: args.scenario.display().to_string(),
+        scenario_path: args.episode.scenario.display().to_string(),
         controller: controller.describe(),
-        controller_path: match (&args.script, &args.policy) {
+        controller_path: match (&args.episode.script, &args.episode.policy) {
             (Some(p), _) => Some(p.display().to_string()),
             (None, Some(p)) if p != "zero" => Some(p.clone()),
             _ => None,
         },
-        urdf: args.urdf.display().to_string(),
+        urdf: args.episode.urdf.display().to_string(),
     };
     let mut recorder = Recorder::create(&output, sim.robot(), &sc, &meta)?;
     let mut episode = Episode::new(sim, sc);

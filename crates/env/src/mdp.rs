@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use astrodog_sim::{attitude, Robot, Scenario, Sim, SimError, NUM_JOINTS};
+use astrodog_sim::{attitude, Fidelity, Robot, Scenario, Sim, SimError, NUM_JOINTS};
 use nalgebra::UnitQuaternion;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -151,6 +151,12 @@ pub struct TaskConfig {
     /// seed's policy acting at every control step.
     #[serde(default = "default_decimation")]
     pub decimation: usize,
+    /// Share of training episodes simulated in the `accurate` fidelity instead of the
+    /// base scenario's (drawn per episode; 0, the default, draws nothing, so the random
+    /// streams of configs without it are unchanged). A policy trained in both cannot
+    /// lean on how one integrator resolves the joints.
+    #[serde(default)]
+    pub accurate_fraction: f64,
 }
 
 fn default_max_steps() -> usize {
@@ -204,6 +210,12 @@ impl TaskConfig {
             return bad(format!(
                 "decimation = {} must be in [1, 240] control steps per decision",
                 self.decimation
+            ));
+        }
+        if !(self.accurate_fraction.is_finite() && (0.0..=1.0).contains(&self.accurate_fraction)) {
+            return bad(format!(
+                "accurate_fraction = {} must be in [0, 1]",
+                self.accurate_fraction
             ));
         }
         let sc = Scenario::from_file(base.join(&self.scenario))?;
@@ -322,7 +334,9 @@ impl MdpEnv {
             body_rate,
             joints,
         };
-        let sim = Sim::new(robot.clone(), scenario.sim_config(None), &init)?;
+        let fidelity = (task.accurate_fraction > 0.0 && rng.random_bool(task.accurate_fraction))
+            .then_some(Fidelity::Accurate);
+        let sim = Sim::new(robot.clone(), scenario.sim_config(fidelity), &init)?;
         Ok((sim, start, target))
     }
 
@@ -376,26 +390,13 @@ impl MdpEnv {
                 !self.sim.self_contacts().is_empty(),
                 &self.sim.pd_torques(),
             );
-            for k in 0..3 {
-                sum.attitude[k] += r.attitude[k];
-            }
-            sum.self_collision += r.self_collision;
-            sum.motor_reversal += r.motor_reversal;
-            sum.progress += r.progress;
-            sum.total += r.total;
+            sum = sum.add(&r);
             n += 1;
             if n >= self.task.decimation || self.steps >= self.max_steps {
                 break;
             }
         }
-        let k = 1.0 / n as f64;
-        let reward = RewardTerms {
-            attitude: sum.attitude.map(|x| x * k),
-            self_collision: sum.self_collision * k,
-            motor_reversal: sum.motor_reversal * k,
-            progress: sum.progress * k,
-            total: sum.total * k,
-        };
+        let reward = sum.scale(1.0 / n as f64);
         let truncated = self.steps >= self.max_steps;
         StepOutcome {
             reward,
@@ -501,6 +502,7 @@ mod tests {
             attitude_encoding: AttitudeEncoding::Euler,
             max_steps: 2000,
             decimation,
+            accurate_fraction: 0.0,
         };
         (sc, task)
     }
@@ -543,6 +545,39 @@ mod tests {
             let v: AttitudeEncoding = serde_json::from_str(&format!("{:?}", e.name())).unwrap();
             assert_eq!(v, e);
         }
+    }
+
+    #[test]
+    fn accurate_fraction_draws_the_fidelity_per_episode_and_zero_draws_nothing() {
+        use rand::SeedableRng;
+        let robot = Robot::a1();
+        let rc = RewardConfig::default();
+        let (sc, plain) = short_task(1);
+        let iterations = |f: f64| {
+            let mut task = plain.clone();
+            task.accurate_fraction = f;
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+            let mut env = MdpEnv::new(&robot, &sc, &task, &rc, &mut rng).unwrap();
+            let mut seen = vec![(env.sim().config().solver_iterations, env.start_deg)];
+            for _ in 0..40 {
+                env.reset(&mut rng).unwrap();
+                seen.push((env.sim().config().solver_iterations, env.start_deg));
+            }
+            seen
+        };
+        let (fast, accurate) = (Fidelity::Fast.substeps().1, Fidelity::Accurate.substeps().1);
+        let none = iterations(0.0);
+        assert!(none.iter().all(|s| s.0 == fast));
+        assert!(iterations(1.0).iter().all(|s| s.0 == accurate));
+        let half = iterations(0.5);
+        let n = half.iter().filter(|s| s.0 == accurate).count();
+        assert!((10..=31).contains(&n), "{n} of 41 episodes accurate");
+        // the first episode's start is drawn before the fidelity: the same as without it
+        assert_eq!(half[0].1, none[0].1);
+        let mut bad = plain.clone();
+        bad.accurate_fraction = 1.5;
+        let err = bad.validate(Path::new(".")).unwrap_err().to_string();
+        assert!(err.contains("accurate_fraction"), "{err}");
     }
 
     #[test]

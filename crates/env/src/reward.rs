@@ -152,6 +152,28 @@ pub struct RewardTerms {
 }
 
 impl RewardTerms {
+    /// Every term of `self` plus the same term of `o`.
+    pub fn add(&self, o: &RewardTerms) -> RewardTerms {
+        RewardTerms {
+            attitude: std::array::from_fn(|k| self.attitude[k] + o.attitude[k]),
+            self_collision: self.self_collision + o.self_collision,
+            motor_reversal: self.motor_reversal + o.motor_reversal,
+            progress: self.progress + o.progress,
+            total: self.total + o.total,
+        }
+    }
+
+    /// Every term times `k`.
+    pub fn scale(&self, k: f64) -> RewardTerms {
+        RewardTerms {
+            attitude: self.attitude.map(|x| x * k),
+            self_collision: self.self_collision * k,
+            motor_reversal: self.motor_reversal * k,
+            progress: self.progress * k,
+            total: self.total * k,
+        }
+    }
+
     /// The terms by name, as frames carry them.
     pub fn to_map(&self) -> BTreeMap<String, f64> {
         BTreeMap::from([

@@ -2,12 +2,12 @@
 //! viewer opens with.
 
 use astrodog_sim::Robot;
-use rerun::blueprint::components::PanelState;
-use rerun::blueprint::{
+use re_sdk::blueprint::components::PanelState;
+use re_sdk::blueprint::{
     Blueprint, BlueprintPanel, ContainerLike, Horizontal, SelectionPanel, Spatial3DView, Tabs,
     TimePanel, TimeSeriesView, Vertical,
 };
-use rerun::{EntityPath, EntityPathPart};
+use re_sdk::{EntityPath, EntityPathPart};
 
 /// The timeline of simulated time (a duration, seconds from the episode's start).
 pub const SIM_TIME: &str = "sim_time";

@@ -36,5 +36,5 @@ pub use recorder::{viewer_url, Output, Recorder, RecordingMeta, RecordingStats};
 /// The version of the Rerun SDK recordings are written with (`0.36.3`); open them with
 /// the viewer of the same version.
 pub fn rerun_version() -> String {
-    rerun::build_info().version.to_string()
+    re_sdk::build_info().version.to_string()
 }

@@ -6,12 +6,12 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use re_chunk::{Chunk, ChunkComponentSlicer};
+use re_entity_db::{EntityDb, StoreBundle};
 use re_log_channel::LogSource;
-use rerun::external::re_entity_db::{EntityDb, StoreBundle};
-use rerun::{Clear, Points3D, Scalars, TextLog, Transform3D};
-use rerun::{StoreKind, TimelineName};
+use re_sdk::{StoreKind, TimelineName};
+use re_sdk_types::archetypes::{Clear, Points3D, Scalars, TextLog, Transform3D};
 
-use rerun::external::re_sdk_types::blueprint::archetypes::ViewBlueprint;
+use re_sdk_types::blueprint::archetypes::ViewBlueprint;
 
 use crate::error::{one_line, RecordError, Result};
 use crate::layout;
@@ -100,7 +100,7 @@ impl LoadedRecording {
     fn rows<S, T>(
         &self,
         entity: &str,
-        component: rerun::ComponentIdentifier,
+        component: re_sdk::ComponentIdentifier,
         map: impl for<'a> Fn(S::Item<'a>) -> T,
     ) -> Vec<(i64, T)>
     where
@@ -193,7 +193,7 @@ impl LoadedRecording {
     /// A text field of a recording property (`/__properties/<property>`), e.g.
     /// `property("astrodog", "scenario_file")`.
     pub fn property(&self, property: &str, field: &str) -> Option<String> {
-        let entity = rerun::EntityPath::properties()
+        let entity = re_sdk::EntityPath::properties()
             .join(&layout::path([property]))
             .to_string();
         for c in Self::chunks(self.recording()) {
@@ -214,8 +214,8 @@ impl LoadedRecording {
     /// The recording's name, as the viewer lists it.
     pub fn name(&self) -> Option<String> {
         self.recording()
-            .recording_info_property::<rerun::components::Name>(
-                rerun::RecordingInfo::descriptor_name().component,
+            .recording_info_property::<re_sdk_types::components::Name>(
+                re_sdk::RecordingInfo::descriptor_name().component,
             )
             .map(|n| n.to_string())
     }

@@ -8,14 +8,15 @@ use std::time::Duration;
 use astrodog_env::{EpisodeSummary, FrameSink, StepRecord};
 use astrodog_sim::{Geometry, Robot, Scenario, Shape, Sim, SimError, JOINT_NAMES, NUM_JOINTS};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
-use rerun::components::{Color, FillMode, Text};
-use rerun::{
-    AnyValues, AsComponents, Boxes3D, Clear, Cylinders3D, Ellipsoids3D, EntityPath, Points3D,
-    RecordingStream, RecordingStreamBuilder, Scalars, SeriesLines, TextLog, Transform3D,
-    ViewCoordinates,
+use re_sdk::{AsComponents, EntityPath, RecordingStream, RecordingStreamBuilder};
+use re_sdk_types::archetypes::{
+    Boxes3D, Clear, Cylinders3D, Ellipsoids3D, Points3D, Scalars, SeriesLines, TextLog,
+    Transform3D, ViewCoordinates,
 };
+use re_sdk_types::components::{Color, FillMode, Text};
+use re_sdk_types::AnyValues;
 
-use rerun::external::re_uri::RedapUri;
+use re_sdk::external::re_uri::RedapUri;
 
 use crate::error::{one_line, RecordError, Result};
 use crate::layout::{self, path};
@@ -204,7 +205,9 @@ fn to_rerun(t: &Vector3<f64>, r: &UnitQuaternion<f64>) -> Transform3D {
     let q = r.quaternion();
     Transform3D::from_translation_rotation(
         [t.x as f32, t.y as f32, t.z as f32],
-        rerun::Quaternion::from_xyzw([q.i as f32, q.j as f32, q.k as f32, q.w as f32]),
+        re_sdk_types::datatypes::Quaternion::from_xyzw([
+            q.i as f32, q.j as f32, q.k as f32, q.w as f32,
+        ]),
     )
 }
 
@@ -228,7 +231,9 @@ fn shapes(geoms: &[Geometry], rgb: Rgb, wire: bool) -> Vec<Box<dyn AsComponents>
         let t = g.origin.translation;
         let c = [t.x as f32, t.y as f32, t.z as f32];
         let q = g.origin.rotation.quaternion();
-        let q = rerun::Quaternion::from_xyzw([q.i as f32, q.j as f32, q.k as f32, q.w as f32]);
+        let q = re_sdk_types::datatypes::Quaternion::from_xyzw([
+            q.i as f32, q.j as f32, q.k as f32, q.w as f32,
+        ]);
         match g.shape {
             Shape::Box { size } => {
                 boxes.0.push(size.map(|s| s as f32 * 0.5));
@@ -316,7 +321,7 @@ impl Recorder {
                 )
             }
             Output::Spawn => {
-                let opts = rerun::SpawnOptions::default();
+                let opts = re_sdk::SpawnOptions::default();
                 let addr = opts.connect_addr().to_string();
                 let rec = builder
                     .spawn_opts(&opts)

@@ -964,13 +964,8 @@ impl Sim {
     /// manifolds (found at the start of the physics step, up to the prediction distance
     /// apart) carried with its two links to their current poses.
     fn contact_points(&self) -> Vec<ContactPoint> {
-        let mb = self.mb();
-        let link_frame = |li: usize| -> (Vector3<f64>, UnitQuaternion<f64>) {
-            let p = mb.link(self.link_ids[li]).expect("link").local_to_world();
-            (nvec(p.translation), nquat(p.rotation))
-        };
         let pose_of = |h: ColliderHandle, li: usize| -> (Vector3<f64>, UnitQuaternion<f64>) {
-            let (o, r) = link_frame(li);
+            let (o, r) = self.link_pose(li);
             match self.colliders.get(h).and_then(|c| c.position_wrt_parent()) {
                 Some(rel) => (o + r * nvec(rel.translation), r * nquat(rel.rotation)),
                 None => (o, r),
@@ -1057,9 +1052,8 @@ impl Sim {
                          n: &Vector3<f64>,
                          out: &mut nalgebra::DVector<f64>,
                          sign: f64| {
-            let pose = mb.link(self.link_ids[li]).expect("link").local_to_world();
-            let com =
-                nvec(pose.translation) + nquat(pose.rotation) * self.robot.links[li].inertial.com;
+            let (origin, rotation) = self.link_pose(li);
+            let com = origin + rotation * self.robot.links[li].inertial.com;
             let rn = (p - com).cross(n);
             let j = mb.body_jacobian(self.link_ids[li]);
             for d in 0..ndofs {
