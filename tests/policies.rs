@@ -71,3 +71,8 @@ fn yaw_policy_turns_the_heading_with_pitch_and_roll_held() {
 fn airbearing_policy_levels_the_planar_platform() {
     check("airbearing", "airbearing", 0.95);
 }
+
+#[test]
+fn attitude_policy_levels_the_robot_from_three_axis_starts() {
+    check("attitude", "attitude", 0.90);
+}
