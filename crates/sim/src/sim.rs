@@ -1028,11 +1028,7 @@ impl Sim {
         const PUSH_OUT: f64 = 0.2; // fraction of a penetration removed per physics step
         const MAX_PUSH_SPEED: f64 = 0.5; // m/s
         let dt = self.cfg.physics_dt();
-        let mb = self
-            .multibody_joints
-            .get(self.mb_handle)
-            .expect("multibody")
-            .0;
+        let mb = self.mb();
         let ndofs = mb.ndofs();
         let lu = mb.inv_augmented_mass();
         if lu.l().nrows() != ndofs {
