@@ -1,4 +1,4 @@
-//! The astrodog command line: run, bench (and, with later issues, train, eval, serve).
+//! The astrodog command line: run, bench, train, eval, serve, record.
 
 use std::path::PathBuf;
 use std::process::ExitCode;

@@ -201,13 +201,16 @@ fn quat_of(p: &[f64; 7]) -> UnitQuaternion<f64> {
     UnitQuaternion::from_quaternion(Quaternion::new(p[3], p[4], p[5], p[6]))
 }
 
-fn to_rerun(t: &Vector3<f64>, r: &UnitQuaternion<f64>) -> Transform3D {
+/// A rotation as Rerun's quaternion (f32, xyzw).
+fn rerun_quaternion(r: &UnitQuaternion<f64>) -> re_sdk_types::datatypes::Quaternion {
     let q = r.quaternion();
+    re_sdk_types::datatypes::Quaternion::from_xyzw([q.i as f32, q.j as f32, q.k as f32, q.w as f32])
+}
+
+fn to_rerun(t: &Vector3<f64>, r: &UnitQuaternion<f64>) -> Transform3D {
     Transform3D::from_translation_rotation(
         [t.x as f32, t.y as f32, t.z as f32],
-        re_sdk_types::datatypes::Quaternion::from_xyzw([
-            q.i as f32, q.j as f32, q.k as f32, q.w as f32,
-        ]),
+        rerun_quaternion(r),
     )
 }
 
@@ -230,10 +233,7 @@ fn shapes(geoms: &[Geometry], rgb: Rgb, wire: bool) -> Vec<Box<dyn AsComponents>
     for g in geoms {
         let t = g.origin.translation;
         let c = [t.x as f32, t.y as f32, t.z as f32];
-        let q = g.origin.rotation.quaternion();
-        let q = re_sdk_types::datatypes::Quaternion::from_xyzw([
-            q.i as f32, q.j as f32, q.k as f32, q.w as f32,
-        ]);
+        let q = rerun_quaternion(&g.origin.rotation);
         match g.shape {
             Shape::Box { size } => {
                 boxes.0.push(size.map(|s| s as f32 * 0.5));
