@@ -10,6 +10,7 @@ use std::time::Instant;
 use anyhow::Result;
 use serde::Serialize;
 
+use astrodog_env::{RewardConfig, ScriptController, Stepper};
 use astrodog_sim::{
     reference, Fidelity, Frame, Robot, Scenario, Script, SelfCollision, Sim, SimConfig,
 };
@@ -35,19 +36,20 @@ fn measure(robot: &Robot, cfg: SimConfig, seconds: f64, label: &str) -> Result<M
     let sc = Scenario::from_toml(SCENARIO, "cat_righting")?;
     let script = Script::from_toml(SCRIPT, "vigorous")?;
     let init = sc.initial_state(robot)?;
-    let mut sim = Sim::new(robot.clone(), cfg.clone(), &init)?;
+    let sim = Sim::new(robot.clone(), cfg.clone(), &init)?;
+    // the one stepping path every command takes, with the script as its controller
+    let mut controller = ScriptController::new(script, init.joints, "vigorous");
+    let mut stepper = Stepper::new(sim, sc, RewardConfig::default(), 1);
     let steps = (seconds * cfg.control_hz).round() as usize;
     let mut frames: Vec<Frame> = Vec::with_capacity(steps + 1);
-    frames.push(sim.frame());
+    frames.push(stepper.sim().frame());
     let mut busy = 0.0;
     let mut collisions = 0;
-    for i in 1..=steps {
-        let t = (i - 1) as f64 / cfg.control_hz;
-        let targets = script.targets(t, &init.joints);
+    for _ in 1..=steps {
         let start = Instant::now();
-        sim.step(&targets)?;
+        stepper.control_step(&mut controller)?;
         busy += start.elapsed().as_secs_f64();
-        let f = sim.frame();
+        let f = stepper.sim().frame();
         if !f.self_collisions.is_empty() {
             collisions += 1;
         }

@@ -6,12 +6,12 @@ use std::process::ExitCode;
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 
-use astrodog_env::{
-    run_episode, Controller, Episode, RewardConfig, ScriptController, TrajectoryWriter, ZeroPolicy,
-};
-use astrodog_sim::{Fidelity, InitialState, Robot, Scenario, Script, Sim};
+use astrodog_env::{run_episode, Controller, Episode, RewardConfig, TrajectoryWriter};
+use astrodog_sim::{Fidelity, Robot, Scenario, Sim};
+use astrodog_train::{build_controller, ControllerSpec};
 
 mod bench;
+mod eval;
 mod learn;
 mod record;
 mod serve;
@@ -56,7 +56,7 @@ enum Command {
     /// Train a policy with PPO.
     Train(learn::TrainArgs),
     /// Evaluate a policy on a scenario or an evaluation set.
-    Eval(learn::EvalArgs),
+    Eval(eval::EvalArgs),
     /// Serve the browser visualiser: watch and steer maneuvers live in a browser.
     Serve(serve::ServeArgs),
     /// Record one episode for the Rerun viewer: an .rrd file, or live to a viewer.
@@ -85,19 +85,13 @@ struct EpisodeArgs {
 
 impl EpisodeArgs {
     /// The simulator at the scenario's start, the scenario and its controller.
-    fn prepare(&self) -> Result<(Sim, Scenario, Box<dyn Controller>)> {
+    fn prepare(&self) -> Result<(Sim, Scenario, Box<dyn Controller + Send>)> {
         let robot = load_robot(&self.urdf)?;
         let sc = Scenario::from_file(&self.scenario)?;
         let fidelity = self.fidelity.as_deref().map(Fidelity::parse).transpose()?;
-        let init = sc.initial_state(&robot)?;
-        let controller = build_controller(
-            self.script.as_ref(),
-            self.policy.as_deref(),
-            &robot,
-            &sc,
-            &init,
-        )?;
-        let sim = Sim::new(robot, sc.sim_config(fidelity), &init)?;
+        let spec = ControllerSpec::from_args(self.script.as_deref(), self.policy.as_deref());
+        let controller = build_controller(&spec, &robot, &sc)?;
+        let sim = sc.build_sim(&robot, fidelity)?;
         Ok((sim, sc, controller))
     }
 }
@@ -110,41 +104,9 @@ fn load_robot(path: &PathBuf) -> Result<Robot> {
     Ok(Robot::from_file(path)?)
 }
 
-/// The zero policy, or a trained policy file checked against the robot and scenario.
-fn load_policy(spec: &str, robot: &Robot, scenario: &Scenario) -> Result<Box<dyn Controller>> {
-    if spec == "zero" {
-        return Ok(Box::new(ZeroPolicy::new(robot)));
-    }
-    Ok(Box::new(astrodog_train::PolicyController::load(
-        std::path::Path::new(spec),
-        robot,
-        scenario,
-    )?))
-}
-
-/// What drives the joints: a script (from the initial joint angles), a policy, or the
-/// zero policy when neither is given.
-fn build_controller(
-    script: Option<&PathBuf>,
-    policy: Option<&str>,
-    robot: &Robot,
-    sc: &Scenario,
-    init: &InitialState,
-) -> Result<Box<dyn Controller>> {
-    Ok(match (script, policy) {
-        (Some(path), _) => Box::new(ScriptController::new(
-            Script::from_file(path)?,
-            init.joints,
-            path.display().to_string(),
-        )),
-        (None, Some(p)) => load_policy(p, robot, sc)?,
-        (None, None) => Box::new(ZeroPolicy::new(robot)),
-    })
-}
-
 fn run(args: EpisodeArgs, out: PathBuf) -> Result<()> {
     let (sim, sc, mut controller) = args.prepare()?;
-    let mut writer = TrajectoryWriter::create(&out, &sim, &sc.name)?;
+    let mut writer = TrajectoryWriter::create(&out, &sim, &sc)?;
     let mut episode = Episode::new(sim, sc);
     let summary = run_episode(
         &mut episode,
@@ -185,7 +147,7 @@ fn main() -> ExitCode {
             load_robot(&PathBuf::from("urdf/a1.urdf")).and_then(|r| learn::train_cmd(args, r))
         }
         Command::Eval(args) => {
-            load_robot(&PathBuf::from("urdf/a1.urdf")).and_then(|r| learn::eval_cmd(args, r))
+            load_robot(&PathBuf::from("urdf/a1.urdf")).and_then(|r| eval::eval_cmd(args, r))
         }
     };
     match result {

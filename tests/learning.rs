@@ -7,7 +7,7 @@ use std::path::Path;
 use std::sync::atomic::AtomicBool;
 
 use astrodog_env::{run_episode, Controller, Episode, RewardConfig, ZeroPolicy};
-use astrodog_sim::{Scenario, Sim};
+use astrodog_sim::Scenario;
 use astrodog_train::{read_metrics, train, PolicyController, TrainOptions};
 use common::{repo, robot};
 
@@ -18,8 +18,7 @@ fn evaluate(controller: &mut dyn Controller, starts: &[f64]) -> (usize, f64) {
     for pitch in starts {
         let mut sc = Scenario::from_file(repo("tests/scenarios/pitch30_2s.toml")).unwrap();
         sc.initial.attitude_deg = [0.0, *pitch, 0.0];
-        let init = sc.initial_state(&robot).unwrap();
-        let sim = Sim::new(robot.clone(), sc.sim_config(None), &init).unwrap();
+        let sim = sc.build_sim(&robot, None).unwrap();
         let mut ep = Episode::new(sim, sc);
         let s = run_episode(&mut ep, controller, RewardConfig::default(), &mut []).unwrap();
         successes += usize::from(s.success == Some(true));

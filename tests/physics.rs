@@ -390,3 +390,51 @@ fn a_tumbling_start_keeps_its_angular_momentum_and_matches_the_reference() {
     let worst = e.iter().copied().fold(0.0, f64::max);
     assert!(worst < 0.05, "{worst} deg from the reference");
 }
+
+#[test]
+fn the_momentum_check_passes_under_mass_inertia_com_and_payload_error() {
+    let nominal = robot();
+    let mut sc = scenario("zero_g");
+    sc.initial.attitude_deg = [10.0, 25.0, -40.0];
+    sc.initial.body_rate_dps = [5.0, -8.0, 3.0];
+    sc.initial.base_velocity_mps = [0.05, -0.02, 0.1];
+    sc.perturb = astrodog_sim::Perturbation {
+        mass_scale: 1.2,
+        inertia_scale: 0.8,
+        trunk_com_offset_m: [0.02, -0.01, 0.01],
+        payload_kg: 1.0,
+        ..Default::default()
+    };
+    let mut sim = sc.build_sim(&nominal, None).expect("perturbed sim builds");
+    let perturbed = sim.robot().clone();
+    assert!((perturbed.total_mass() - (1.2 * nominal.total_mass() + 1.0)).abs() < 1e-9);
+    let script = script("vigorous");
+    let hold = sc.initial_joints(&nominal).unwrap();
+    let mut frames = vec![sim.frame()];
+    for i in 0..sc.num_steps() {
+        sim.step(&script.targets(i as f64 / sc.control_hz, &hold))
+            .unwrap();
+        frames.push(sim.frame());
+    }
+    // the takeoff's linear velocity is the centre of mass's
+    let m = perturbed.total_mass();
+    let p0 = v(frames[0].linear_momentum) / m;
+    assert!((p0 - v([0.05, -0.02, 0.1])).norm() < 1e-6, "{p0}");
+    let worst = |r: &astrodog_sim::Robot| {
+        reference::attitude_errors(r, &frames, 4)
+            .1
+            .into_iter()
+            .fold(0.0, f64::max)
+    };
+    let with_model = worst(&perturbed);
+    assert!(
+        with_model < 0.05,
+        "{with_model} deg from the perturbed reference"
+    );
+    // the check sees the model error: the nominal robot's reference disagrees
+    let with_nominal = worst(&nominal);
+    assert!(
+        with_nominal > 10.0 * with_model.max(0.01),
+        "nominal reference {with_nominal} deg vs perturbed {with_model} deg"
+    );
+}

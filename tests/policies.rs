@@ -5,7 +5,7 @@
 mod common;
 
 use astrodog_env::{run_episode, Episode, RewardConfig};
-use astrodog_sim::{Fidelity, Scenario, Sim};
+use astrodog_sim::{Fidelity, Scenario};
 use astrodog_train::PolicyController;
 use common::{repo, robot};
 use rayon::prelude::*;
@@ -26,8 +26,7 @@ fn evaluate(policy: &str, set: &str, fidelity: Fidelity) -> (usize, usize) {
         .filter(|f| {
             let sc = Scenario::from_file(f).unwrap();
             let mut c = PolicyController::load(&path, &robot, &sc).unwrap();
-            let init = sc.initial_state(&robot).unwrap();
-            let sim = Sim::new(robot.clone(), sc.sim_config(Some(fidelity)), &init).unwrap();
+            let sim = sc.build_sim(&robot, Some(fidelity)).unwrap();
             let mut ep = Episode::new(sim, sc);
             let s = run_episode(&mut ep, &mut c, RewardConfig::default(), &mut []).unwrap();
             s.success == Some(true)

@@ -1,13 +1,21 @@
 //! What chooses the PD targets each control step.
 
-use astrodog_sim::{Frame, Robot, Script, NUM_JOINTS};
+use astrodog_sim::{Robot, Script, NUM_JOINTS};
 
-/// Chooses joint targets (rad) from the latest frame.
+use crate::stepper::Sensed;
+
+/// Chooses joint targets (rad) from what the sensors report. The stepper
+/// ([`crate::Stepper`]) asks it every [`Controller::decimation`] control steps and
+/// holds the targets in between.
 pub trait Controller {
-    /// Targets for the control step that starts at `frame`.
-    fn targets(&mut self, frame: &Frame) -> [f64; NUM_JOINTS];
+    /// Targets for the control step that starts at the sensed state.
+    fn targets(&mut self, sensed: &Sensed) -> [f64; NUM_JOINTS];
     /// A short description for summaries and recordings.
     fn describe(&self) -> String;
+    /// Control steps per decision (1: every step).
+    fn decimation(&self) -> usize {
+        1
+    }
 }
 
 /// The built-in zero-action policy: the normalised action 0 on every joint, which the
@@ -26,7 +34,7 @@ impl ZeroPolicy {
 }
 
 impl Controller for ZeroPolicy {
-    fn targets(&mut self, _frame: &Frame) -> [f64; NUM_JOINTS] {
+    fn targets(&mut self, _sensed: &Sensed) -> [f64; NUM_JOINTS] {
         self.targets
     }
     fn describe(&self) -> String {
@@ -53,8 +61,8 @@ impl ScriptController {
 }
 
 impl Controller for ScriptController {
-    fn targets(&mut self, frame: &Frame) -> [f64; NUM_JOINTS] {
-        self.script.targets(frame.t, &self.hold)
+    fn targets(&mut self, sensed: &Sensed) -> [f64; NUM_JOINTS] {
+        self.script.targets(sensed.t, &self.hold)
     }
     fn describe(&self) -> String {
         format!("script {}", self.name)

@@ -8,15 +8,20 @@ mod controller;
 mod mdp;
 mod reward;
 mod runner;
+mod stepper;
 mod trajectory;
 
 pub use controller::{Controller, ScriptController, ZeroPolicy};
 pub use mdp::{
-    action_to_targets, observation_layout, observation_len, observe, AttitudeEncoding,
-    AttitudeRange, MdpEnv, Range, StepOutcome, TaskConfig,
+    action_to_targets, observation_layout, observation_len, observe, uniform_rotation,
+    AttitudeEncoding, AttitudeRange, MdpEnv, PerturbRanges, Range, StepOutcome, TaskConfig,
 };
-pub use reward::{attitude_error, RewardConfig, RewardState, RewardTerms};
-pub use runner::{run_episode, Episode, EpisodeSummary, FrameSink, StepRecord};
+pub use reward::{attitude_error, RewardConfig, RewardInput, RewardState, RewardTerms};
+pub use runner::{
+    run_episode, run_stepper, Episode, EpisodeSummary, FrameSink, StepRecord,
+    LANDING_MAX_JOINT_SPEED_RMS, LANDING_WINDOW_S,
+};
+pub use stepper::{Sensed, Stepper, FEET};
 pub use trajectory::TrajectoryWriter;
 
 pub use astrodog_sim::{Frame, Robot, Scenario, Sim};

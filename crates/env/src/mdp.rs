@@ -3,12 +3,16 @@
 
 use std::path::{Path, PathBuf};
 
-use astrodog_sim::{attitude, Fidelity, Robot, Scenario, Sim, SimError, NUM_JOINTS};
+use astrodog_sim::attitude::{self, Goal};
+use astrodog_sim::{
+    Fidelity, Perturbation, Robot, Scenario, Sim, SimError, JOINT_NAMES, NUM_JOINTS,
+};
 use nalgebra::UnitQuaternion;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::reward::{RewardConfig, RewardState, RewardTerms};
+use crate::reward::{RewardConfig, RewardTerms};
+use crate::stepper::Stepper;
 
 /// How the observation encodes the trunk attitude (relative to the target).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -60,12 +64,12 @@ pub fn observation_layout(encoding: AttitudeEncoding) -> String {
     }
 }
 
-/// Writes the observation `[q, qd, attitude]` into `out`.
+/// Writes the observation `[q, qd, attitude relative to the goal]` into `out`.
 pub fn observe(
     q: &[f64; NUM_JOINTS],
     qd: &[f64; NUM_JOINTS],
     attitude_now: &UnitQuaternion<f64>,
-    target: &UnitQuaternion<f64>,
+    goal: &Goal,
     encoding: AttitudeEncoding,
     out: &mut [f32],
 ) {
@@ -73,7 +77,7 @@ pub fn observe(
         out[k] = q[k] as f32;
         out[NUM_JOINTS + k] = qd[k] as f32;
     }
-    let rel = target.inverse() * attitude_now;
+    let rel = goal.relative(attitude_now);
     let a = &mut out[2 * NUM_JOINTS..];
     match encoding {
         AttitudeEncoding::Euler => {
@@ -157,6 +161,181 @@ pub struct TaskConfig {
     /// lean on how one integrator resolves the joints.
     #[serde(default)]
     pub accurate_fraction: f64,
+    /// Draw the initial attitude uniformly over all of SO(3) (upside down included)
+    /// instead of from `initial_attitude_deg`.
+    #[serde(default)]
+    pub initial_attitude_uniform: bool,
+    /// Any heading about the target's up axis will do (the scenario's
+    /// `[target] free_yaw`): a landing site's slope matters, not the heading on it.
+    #[serde(default)]
+    pub target_free_yaw: bool,
+    /// Ranges of the perturbations, drawn per episode (none by default).
+    #[serde(default)]
+    pub perturb: PerturbRanges,
+}
+
+/// The `[task.perturb]` of a training config: each of a scenario's `[perturb]` values
+/// as a range, drawn uniformly per episode; the latency in whole control steps. The
+/// defaults perturb nothing and draw nothing.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PerturbRanges {
+    /// Latency (s), drawn in whole control steps.
+    pub latency_s: Range,
+    /// Attitude noise standard deviation (deg).
+    pub attitude_noise_deg: Range,
+    /// Attitude bias: each axis uniform in +-this (deg).
+    pub attitude_bias_deg: f64,
+    /// Joint angle noise standard deviation (rad).
+    pub joint_noise_rad: Range,
+    /// Joint speed noise standard deviation (rad/s).
+    pub joint_speed_noise_radps: Range,
+    /// PD stiffness scale.
+    pub kp_scale: Range,
+    /// PD damping scale.
+    pub kd_scale: Range,
+    /// Torque limit scale.
+    pub torque_limit_scale: Range,
+    /// Mass scale of every link.
+    pub mass_scale: Range,
+    /// Inertia scale of every link.
+    pub inertia_scale: Range,
+    /// Trunk COM offset: each axis uniform in +-this (m).
+    pub trunk_com_offset_m: f64,
+    /// Payload at the trunk's origin (kg).
+    pub payload_kg: Range,
+}
+
+impl Default for PerturbRanges {
+    fn default() -> Self {
+        Self {
+            latency_s: [0.0, 0.0],
+            attitude_noise_deg: [0.0, 0.0],
+            attitude_bias_deg: 0.0,
+            joint_noise_rad: [0.0, 0.0],
+            joint_speed_noise_radps: [0.0, 0.0],
+            kp_scale: [1.0, 1.0],
+            kd_scale: [1.0, 1.0],
+            torque_limit_scale: [1.0, 1.0],
+            mass_scale: [1.0, 1.0],
+            inertia_scale: [1.0, 1.0],
+            trunk_com_offset_m: 0.0,
+            payload_kg: [0.0, 0.0],
+        }
+    }
+}
+
+impl PerturbRanges {
+    /// Checks the ranges: ordered, and both ends valid as a scenario's value.
+    pub fn validate(&self, control_hz: f64) -> Result<(), String> {
+        let ranges = [
+            ("latency_s", self.latency_s),
+            ("attitude_noise_deg", self.attitude_noise_deg),
+            ("joint_noise_rad", self.joint_noise_rad),
+            ("joint_speed_noise_radps", self.joint_speed_noise_radps),
+            ("kp_scale", self.kp_scale),
+            ("kd_scale", self.kd_scale),
+            ("torque_limit_scale", self.torque_limit_scale),
+            ("mass_scale", self.mass_scale),
+            ("inertia_scale", self.inertia_scale),
+            ("payload_kg", self.payload_kg),
+        ];
+        for (name, r) in ranges {
+            if !(r[0].is_finite() && r[1].is_finite() && r[0] <= r[1]) {
+                return Err(format!(
+                    "task.perturb.{name} = {r:?} must be finite and ordered"
+                ));
+            }
+        }
+        for end in [0, 1] {
+            let p = Perturbation {
+                latency_s: 0.0,
+                attitude_noise_deg: self.attitude_noise_deg[end],
+                attitude_bias_deg: [self.attitude_bias_deg; 3],
+                joint_noise_rad: self.joint_noise_rad[end],
+                joint_speed_noise_radps: self.joint_speed_noise_radps[end],
+                kp_scale: self.kp_scale[end],
+                kd_scale: self.kd_scale[end],
+                torque_limit_scale: self.torque_limit_scale[end],
+                mass_scale: self.mass_scale[end],
+                inertia_scale: self.inertia_scale[end],
+                trunk_com_offset_m: [self.trunk_com_offset_m; 3],
+                payload_kg: self.payload_kg[end],
+                seed: 0,
+            };
+            p.validate(control_hz).map_err(|e| format!("task.{e}"))?;
+        }
+        if !(self.attitude_bias_deg >= 0.0 && self.trunk_com_offset_m >= 0.0) {
+            return Err("task.perturb: attitude_bias_deg and trunk_com_offset_m are half-widths, at least 0".into());
+        }
+        let (lo, hi) = self.latency_steps(control_hz);
+        if self.latency_s[0] < 0.0 || lo > hi || hi as f64 / control_hz > 1.0 {
+            return Err(format!(
+                "task.perturb.latency_s = {:?} must lie in [0, 1] s and hold a whole number of control steps at {control_hz} Hz",
+                self.latency_s
+            ));
+        }
+        Ok(())
+    }
+
+    /// Whether any range perturbs anything.
+    pub fn is_nominal(&self) -> bool {
+        *self == Self::default()
+    }
+
+    /// The whole control steps of latency inside the range.
+    fn latency_steps(&self, hz: f64) -> (usize, usize) {
+        let lo = (self.latency_s[0] * hz - 0.01).ceil().max(0.0) as usize;
+        let hi = (self.latency_s[1] * hz + 0.01).floor().max(0.0) as usize;
+        (lo, hi)
+    }
+
+    /// One episode's perturbation.
+    pub fn draw(&self, rng: &mut impl Rng, control_hz: f64) -> Perturbation {
+        let (lo, hi) = self.latency_steps(control_hz);
+        let steps = if lo == hi {
+            lo
+        } else {
+            rng.random_range(lo..=hi)
+        };
+        let sym = |rng: &mut dyn rand::RngCore, h: f64| -> [f64; 3] {
+            std::array::from_fn(|_| {
+                if h > 0.0 {
+                    rng.random_range(-h..=h)
+                } else {
+                    0.0
+                }
+            })
+        };
+        Perturbation {
+            latency_s: steps as f64 / control_hz,
+            attitude_noise_deg: draw(rng, self.attitude_noise_deg),
+            attitude_bias_deg: sym(rng, self.attitude_bias_deg),
+            joint_noise_rad: draw(rng, self.joint_noise_rad),
+            joint_speed_noise_radps: draw(rng, self.joint_speed_noise_radps),
+            kp_scale: draw(rng, self.kp_scale),
+            kd_scale: draw(rng, self.kd_scale),
+            torque_limit_scale: draw(rng, self.torque_limit_scale),
+            mass_scale: draw(rng, self.mass_scale),
+            inertia_scale: draw(rng, self.inertia_scale),
+            trunk_com_offset_m: sym(rng, self.trunk_com_offset_m),
+            payload_kg: draw(rng, self.payload_kg),
+            seed: rng.random(),
+        }
+    }
+}
+
+/// A rotation drawn uniformly over SO(3) (Shoemake's unit quaternion method).
+pub fn uniform_rotation(rng: &mut impl Rng) -> UnitQuaternion<f64> {
+    let (u1, u2, u3): (f64, f64, f64) = (rng.random(), rng.random(), rng.random());
+    let tau = std::f64::consts::TAU;
+    let (a, b) = ((1.0 - u1).sqrt(), u1.sqrt());
+    UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+        a * (tau * u2).sin(),
+        a * (tau * u2).cos(),
+        b * (tau * u3).sin(),
+        b * (tau * u3).cos(),
+    ))
 }
 
 fn default_max_steps() -> usize {
@@ -219,6 +398,15 @@ impl TaskConfig {
             ));
         }
         let sc = Scenario::from_file(base.join(&self.scenario))?;
+        self.perturb
+            .validate(sc.control_hz)
+            .map_err(SimError::Config)?;
+        if sc.planar && self.initial_attitude_uniform {
+            return bad(
+                "a planar scenario turns about pitch only: initial_attitude_uniform must be false"
+                    .into(),
+            );
+        }
         if sc.planar {
             let r = &self.initial_attitude_deg;
             let t = &self.target_attitude_deg;
@@ -256,15 +444,14 @@ pub struct StepOutcome {
     pub blew_up: bool,
 }
 
-/// One environment: a simulator in an episode of the task.
+/// One environment: a simulator in an episode of the task, stepped through the same
+/// [`Stepper`] as every other command.
 pub struct MdpEnv {
     robot: Robot,
     scenario: Scenario,
     task: TaskConfig,
     reward_cfg: RewardConfig,
-    sim: Sim,
-    reward: RewardState,
-    steps: usize,
+    stepper: Stepper,
     max_steps: usize,
     /// The start and target of the current episode, `[roll, pitch, yaw]` deg.
     pub start_deg: [f64; 3],
@@ -281,38 +468,36 @@ impl MdpEnv {
         reward: &RewardConfig,
         rng: &mut impl Rng,
     ) -> Result<Self, SimError> {
-        let (sim, start_deg, target_deg) = Self::draw_episode(robot, scenario, task, rng)?;
-        let target = attitude::from_euler(target_deg.map(f64::to_radians));
+        let (episode, fidelity) = Self::draw_episode(robot, scenario, task, rng)?;
+        let sim = episode.build_sim(robot, fidelity)?;
         let max_steps = scenario.num_steps().min(task.max_steps);
-        let mut reward_state = RewardState::new(reward.clone(), target);
-        reward_state.start_from(&sim.attitude());
         Ok(Self {
             robot: robot.clone(),
             scenario: scenario.clone(),
             task: task.clone(),
             reward_cfg: reward.clone(),
-            sim,
-            reward: reward_state,
-            steps: 0,
+            start_deg: episode.initial.attitude_deg,
+            target_deg: episode.target.attitude_deg,
+            stepper: Stepper::new(sim, episode, reward.clone(), task.decimation),
             max_steps,
-            start_deg,
-            target_deg,
         })
     }
 
-    fn draw_episode(
+    /// One episode of the task as a scenario (start, target, joints, rates and
+    /// perturbation drawn), and its fidelity.
+    pub fn draw_episode(
         robot: &Robot,
         scenario: &Scenario,
         task: &TaskConfig,
         rng: &mut impl Rng,
-    ) -> Result<(Sim, [f64; 3], [f64; 3]), SimError> {
+    ) -> Result<(Scenario, Option<Fidelity>), SimError> {
         let a = &task.initial_attitude_deg;
         let t = &task.target_attitude_deg;
-        let start = [draw(rng, a.roll), draw(rng, a.pitch), draw(rng, a.yaw)];
+        let mut start = [draw(rng, a.roll), draw(rng, a.pitch), draw(rng, a.yaw)];
         let target = [draw(rng, t.roll), draw(rng, t.pitch), draw(rng, t.yaw)];
         let nominal = robot.nominal_pose();
         let noise = task.initial_joint_noise_rad;
-        let joints = std::array::from_fn(|k| {
+        let joints: [f64; NUM_JOINTS] = std::array::from_fn(|k| {
             let l = robot.limits[k];
             let d = if noise > 0.0 {
                 rng.random_range(-noise..=noise)
@@ -324,80 +509,77 @@ impl MdpEnv {
         let rate = task.max_body_rate_dps;
         let body_rate = std::array::from_fn(|_| {
             if rate > 0.0 {
-                rng.random_range(-rate..=rate).to_radians()
+                rng.random_range(-rate..=rate)
             } else {
                 0.0
             }
         });
-        let init = astrodog_sim::InitialState {
-            attitude_rpy: start.map(f64::to_radians),
-            body_rate,
-            joints,
-        };
         let fidelity = (task.accurate_fraction > 0.0 && rng.random_bool(task.accurate_fraction))
             .then_some(Fidelity::Accurate);
-        let sim = Sim::new(robot.clone(), scenario.sim_config(fidelity), &init)?;
-        Ok((sim, start, target))
+        // drawn after everything configs without them draw, so their streams are unchanged
+        if task.initial_attitude_uniform {
+            start = attitude::to_euler(&uniform_rotation(rng)).map(f64::to_degrees);
+        }
+        let mut episode = scenario.clone();
+        if !task.perturb.is_nominal() {
+            episode.perturb = task.perturb.draw(rng, scenario.control_hz);
+        }
+        episode.initial.attitude_deg = start;
+        episode.initial.body_rate_dps = body_rate;
+        episode.initial.joints = JOINT_NAMES
+            .iter()
+            .zip(joints)
+            .map(|(n, q)| (n.to_string(), q))
+            .collect();
+        episode.target.attitude_deg = target;
+        episode.target.free_yaw = task.target_free_yaw;
+        Ok((episode, fidelity))
     }
 
     /// Starts a new episode drawn from `rng`.
     pub fn reset(&mut self, rng: &mut impl Rng) -> Result<(), SimError> {
-        let (sim, start, target) =
-            Self::draw_episode(&self.robot, &self.scenario, &self.task, rng)?;
-        self.sim = sim;
-        self.start_deg = start;
-        self.target_deg = target;
-        self.reward = RewardState::new(
-            self.reward_cfg.clone(),
-            attitude::from_euler(target.map(f64::to_radians)),
-        );
-        self.reward.start_from(&self.sim.attitude());
-        self.steps = 0;
+        let (episode, fidelity) = Self::draw_episode(&self.robot, &self.scenario, &self.task, rng)?;
+        let sim = episode.build_sim(&self.robot, fidelity)?;
+        self.start_deg = episode.initial.attitude_deg;
+        self.target_deg = episode.target.attitude_deg;
+        self.stepper = Stepper::new(sim, episode, self.reward_cfg.clone(), self.task.decimation);
         Ok(())
     }
 
-    /// The observation now.
-    pub fn observe(&self, out: &mut [f32]) {
-        observe(
-            &self.sim.joint_positions(),
-            &self.sim.joint_velocities(),
-            &self.sim.attitude(),
-            self.reward.target(),
-            self.task.attitude_encoding,
-            out,
-        );
+    /// The observation now: what the sensors report (with the episode's noise).
+    pub fn observe(&mut self, out: &mut [f32]) {
+        let encoding = self.task.attitude_encoding;
+        let goal = *self.stepper.goal();
+        let s = self.stepper.sensed();
+        observe(&s.q, &s.qd, &s.attitude, &goal, encoding, out);
     }
 
     /// Applies a normalised action for one policy decision: `decimation` control steps
     /// (fewer if the episode ends first) with the targets held. The reward is the mean
     /// of those steps' rewards, so its scale does not depend on the decimation.
     pub fn step(&mut self, action: &[f32]) -> StepOutcome {
-        let targets = action_to_targets(&self.robot, action);
+        self.stepper.decide(action_to_targets(&self.robot, action));
         let mut sum = RewardTerms::default();
         let mut n = 0usize;
         loop {
-            self.steps += 1;
-            if self.sim.step(&targets).is_err() {
-                return StepOutcome {
-                    reward: RewardTerms::default(),
-                    done: true,
-                    truncated: false,
-                    blew_up: true,
-                };
+            match self.stepper.advance() {
+                Ok(r) => sum = sum.add(&r),
+                Err(_) => {
+                    return StepOutcome {
+                        reward: RewardTerms::default(),
+                        done: true,
+                        truncated: false,
+                        blew_up: true,
+                    }
+                }
             }
-            let r = self.reward.compute(
-                &self.sim.attitude(),
-                !self.sim.self_contacts().is_empty(),
-                &self.sim.pd_torques(),
-            );
-            sum = sum.add(&r);
             n += 1;
-            if n >= self.task.decimation || self.steps >= self.max_steps {
+            if self.stepper.decision_due() || self.stepper.steps() >= self.max_steps {
                 break;
             }
         }
         let reward = sum.scale(1.0 / n as f64);
-        let truncated = self.steps >= self.max_steps;
+        let truncated = self.stepper.steps() >= self.max_steps;
         StepOutcome {
             reward,
             done: truncated,
@@ -408,18 +590,23 @@ impl MdpEnv {
 
     /// Per-axis attitude error now (deg).
     pub fn attitude_error_deg(&self) -> [f64; 3] {
-        let e = attitude::error(&self.sim.attitude(), self.reward.target());
+        let e = self.stepper.goal().error(&self.stepper.sim().attitude());
         [e.x.to_degrees(), e.y.to_degrees(), e.z.to_degrees()]
     }
 
     /// The simulator.
     pub fn sim(&self) -> &Sim {
-        &self.sim
+        self.stepper.sim()
+    }
+
+    /// The stepper of the current episode.
+    pub fn stepper(&self) -> &Stepper {
+        &self.stepper
     }
 
     /// Control steps taken in this episode.
     pub fn steps(&self) -> usize {
-        self.steps
+        self.stepper.steps()
     }
 }
 
@@ -434,7 +621,17 @@ mod tests {
         let att = attitude::from_euler([0.0, 0.3, 0.0]);
         let target = attitude::from_euler([0.0, 0.1, 0.0]);
         let mut out = vec![0.0f32; observation_len(AttitudeEncoding::Euler)];
-        observe(&q, &qd, &att, &target, AttitudeEncoding::Euler, &mut out);
+        observe(
+            &q,
+            &qd,
+            &att,
+            &Goal {
+                target,
+                free_yaw: false,
+            },
+            AttitudeEncoding::Euler,
+            &mut out,
+        );
         assert_eq!(out.len(), 27);
         for k in 0..NUM_JOINTS {
             assert_eq!(out[k], q[k] as f32);
@@ -446,7 +643,10 @@ mod tests {
             &q,
             &qd,
             &target,
-            &target,
+            &Goal {
+                target,
+                free_yaw: false,
+            },
             AttitudeEncoding::Rotation6d,
             &mut out6,
         );
@@ -469,7 +669,7 @@ mod tests {
                 &[0.0; 12],
                 &[0.0; 12],
                 &att,
-                &UnitQuaternion::identity(),
+                &Goal::from_euler([0.0; 3], false),
                 AttitudeEncoding::Euler,
                 &mut out,
             );
@@ -503,6 +703,9 @@ mod tests {
             max_steps: 2000,
             decimation,
             accurate_fraction: 0.0,
+            initial_attitude_uniform: false,
+            target_free_yaw: false,
+            perturb: PerturbRanges::default(),
         };
         (sc, task)
     }
@@ -602,5 +805,143 @@ mod tests {
             assert!((mid[k] - robot.nominal_pose()[k]).abs() < 1e-12);
             assert_eq!(beyond[k], hi[k], "actions are clipped to [-1, 1]");
         }
+    }
+
+    /// Replays fixed normalised actions as a controller of the runner.
+    struct Replay {
+        robot: Robot,
+        actions: Vec<Vec<f32>>,
+        next: usize,
+    }
+
+    impl crate::Controller for Replay {
+        fn targets(&mut self, _: &crate::Sensed) -> [f64; NUM_JOINTS] {
+            let a = &self.actions[self.next.min(self.actions.len() - 1)];
+            self.next += 1;
+            action_to_targets(&self.robot, a)
+        }
+        fn describe(&self) -> String {
+            "replay".into()
+        }
+        fn decimation(&self) -> usize {
+            4
+        }
+    }
+
+    #[test]
+    fn a_perturbed_training_episode_is_its_drawn_scenario_run_by_the_runner() {
+        use rand::SeedableRng;
+        let robot = Robot::a1();
+        let (sc, mut task) = short_task(4);
+        task.initial_attitude_uniform = true;
+        task.max_body_rate_dps = 10.0;
+        task.perturb = PerturbRanges {
+            latency_s: [0.0, 0.021],
+            attitude_noise_deg: [2.0, 2.0],
+            attitude_bias_deg: 2.0,
+            joint_noise_rad: [0.005, 0.005],
+            joint_speed_noise_radps: [0.05, 0.05],
+            kp_scale: [0.8, 1.2],
+            kd_scale: [0.8, 1.2],
+            mass_scale: [0.8, 1.2],
+            inertia_scale: [0.8, 1.2],
+            payload_kg: [0.0, 1.0],
+            ..Default::default()
+        };
+        task.perturb.validate(240.0).unwrap();
+        let rc = RewardConfig::default();
+        let rng = || rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let (drawn, fidelity) = MdpEnv::draw_episode(&robot, &sc, &task, &mut rng()).unwrap();
+        assert!(!drawn.perturb.is_nominal() && drawn.perturb.changes_model());
+        let mut env = MdpEnv::new(&robot, &sc, &task, &rc, &mut rng()).unwrap();
+        let actions: Vec<Vec<f32>> = (0..6)
+            .map(|i| {
+                (0..12)
+                    .map(|k| ((i * 12 + k) as f32 * 0.61).sin())
+                    .collect()
+            })
+            .collect();
+        let mut obs = vec![0.0f32; 27];
+        let mut observed = vec![];
+        for a in &actions {
+            env.observe(&mut obs);
+            observed.push(obs.clone());
+            env.step(a);
+        }
+        // the same scenario through the runner's path: the same sensing, the same motion
+        let sim = drawn.build_sim(&robot, fidelity).unwrap();
+        let mut stepper = crate::Stepper::new(sim, drawn, rc, 4);
+        let mut replay = Replay {
+            robot: robot.clone(),
+            actions,
+            next: 0,
+        };
+        for (k, seen) in observed.iter().enumerate() {
+            let s = stepper.sensed().clone();
+            let mut o = vec![0.0f32; 27];
+            observe(
+                &s.q,
+                &s.qd,
+                &s.attitude,
+                stepper.goal(),
+                AttitudeEncoding::Euler,
+                &mut o,
+            );
+            assert_eq!(&o, seen, "decision {k} senses the same");
+            for _ in 0..4 {
+                stepper.control_step(&mut replay).unwrap();
+            }
+        }
+        assert_eq!(stepper.sim().joint_positions(), env.sim().joint_positions());
+        assert_eq!(stepper.sim().attitude(), env.sim().attitude());
+    }
+
+    #[test]
+    fn uniform_starts_cover_so3_upside_down_included() {
+        use rand::SeedableRng;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let n = 4000;
+        let mut upside_down = 0;
+        let mut mean_z = 0.0;
+        for _ in 0..n {
+            let q = uniform_rotation(&mut rng);
+            let up = q * nalgebra::Vector3::z();
+            mean_z += up.z / n as f64;
+            upside_down += usize::from(up.z < 0.0);
+        }
+        // the body's up axis is uniform on the sphere: half point down, mean zero
+        assert!(
+            (upside_down as f64 / n as f64 - 0.5).abs() < 0.03,
+            "{upside_down}"
+        );
+        assert!(mean_z.abs() < 0.03, "{mean_z}");
+    }
+
+    #[test]
+    fn perturbation_ranges_are_checked_and_draw_whole_latency_steps() {
+        use rand::SeedableRng;
+        let bad = PerturbRanges {
+            mass_scale: [1.2, 0.8],
+            ..Default::default()
+        };
+        assert!(bad.validate(240.0).unwrap_err().contains("mass_scale"));
+        let bad = PerturbRanges {
+            kp_scale: [0.0, 1.0],
+            ..Default::default()
+        };
+        assert!(bad.validate(240.0).unwrap_err().contains("kp_scale"));
+        let r = PerturbRanges {
+            latency_s: [0.0, 0.021],
+            ..Default::default()
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let mut seen = std::collections::BTreeSet::new();
+        for _ in 0..200 {
+            let p = r.draw(&mut rng, 240.0);
+            assert!(p.validate(240.0).is_ok(), "{p:?}");
+            seen.insert(p.latency_steps(240.0));
+        }
+        assert_eq!(seen.into_iter().collect::<Vec<_>>(), vec![0, 1, 2, 3, 4, 5]);
+        assert!(PerturbRanges::default().is_nominal());
     }
 }

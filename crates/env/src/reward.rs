@@ -3,7 +3,7 @@
 
 use std::collections::BTreeMap;
 
-use astrodog_sim::{attitude, Frame, NUM_JOINTS};
+use astrodog_sim::{attitude::Goal, Frame, NUM_JOINTS};
 use nalgebra::{UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
@@ -26,6 +26,23 @@ pub struct RewardConfig {
     /// maneuver is best.
     #[serde(default)]
     pub progress: f64,
+    /// Landing-ready terms, not in the seed (0, off, by default). Per control step:
+    /// `joint_speed` times the mean squared joint speed (rad^2/s^2): a negative weight
+    /// asks for still legs.
+    #[serde(default)]
+    pub joint_speed: f64,
+    /// Times the summed squared change of the joint targets at a new decision (rad^2):
+    /// a negative weight asks for smooth commands (legged_gym's `action_rate`).
+    #[serde(default)]
+    pub action_rate: f64,
+    /// Times the mechanical power `sum |tau qd|` (W): a negative weight asks for less
+    /// work.
+    #[serde(default)]
+    pub power: f64,
+    /// Times the share of the four feet below the trunk's plane (in the trunk frame): a
+    /// positive weight asks for the legs under the body, ready to land.
+    #[serde(default)]
+    pub stance: f64,
 }
 
 impl Default for RewardConfig {
@@ -35,31 +52,76 @@ impl Default for RewardConfig {
             self_collision: -0.03,
             motor_reversal: -0.001,
             progress: 0.0,
+            joint_speed: 0.0,
+            action_rate: 0.0,
+            power: 0.0,
+            stance: 0.0,
         }
     }
 }
 
-/// Per-axis attitude error (rad) of a frame against a target.
-pub fn attitude_error(frame: &Frame, target: &UnitQuaternion<f64>) -> Vector3<f64> {
+impl RewardConfig {
+    /// Checks every weight is finite.
+    pub fn validate(&self) -> Result<(), String> {
+        let all = [
+            self.attitude_weights[0],
+            self.attitude_weights[1],
+            self.attitude_weights[2],
+            self.self_collision,
+            self.motor_reversal,
+            self.progress,
+            self.joint_speed,
+            self.action_rate,
+            self.power,
+            self.stance,
+        ];
+        if all.iter().all(|w| w.is_finite()) {
+            Ok(())
+        } else {
+            Err("reward: every weight must be finite".into())
+        }
+    }
+}
+
+/// What one control step's reward is computed from.
+#[derive(Clone, Copy, Debug)]
+pub struct RewardInput<'a> {
+    /// The trunk's true attitude.
+    pub attitude: &'a UnitQuaternion<f64>,
+    /// Whether any link pair is in contact.
+    pub any_contact: bool,
+    /// Drive torques (N m).
+    pub tau: &'a [f64; NUM_JOINTS],
+    /// Joint speeds (rad/s).
+    pub qd: &'a [f64; NUM_JOINTS],
+    /// How many of the four feet are below the trunk's plane.
+    pub feet_under: usize,
+    /// Summed squared change of the targets decided at this step (rad^2), 0 without a
+    /// new decision.
+    pub action_change: f64,
+}
+
+/// Per-axis attitude error (rad) of a frame against a goal.
+pub fn attitude_error(frame: &Frame, goal: &Goal) -> Vector3<f64> {
     let [w, x, y, z] = frame.quat_wxyz;
     let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
-    attitude::error(&q, target)
+    goal.error(&q)
 }
 
 /// The reward's memory between steps (the previous torque signs).
 pub struct RewardState {
     cfg: RewardConfig,
-    target: UnitQuaternion<f64>,
+    goal: Goal,
     last_sign: [f64; NUM_JOINTS],
     last_error: Option<f64>,
 }
 
 impl RewardState {
-    /// Starts an episode's reward toward a target attitude.
-    pub fn new(cfg: RewardConfig, target: UnitQuaternion<f64>) -> Self {
+    /// Starts an episode's reward toward a goal.
+    pub fn new(cfg: RewardConfig, goal: Goal) -> Self {
         Self {
             cfg,
-            target,
+            goal,
             last_sign: [0.0; NUM_JOINTS],
             last_error: None,
         }
@@ -68,23 +130,47 @@ impl RewardState {
     /// Notes the episode's first attitude, from which the first step's progress counts
     /// (without it the first step's progress term is 0).
     pub fn start_from(&mut self, attitude: &UnitQuaternion<f64>) {
-        self.last_error = Some(attitude::error(attitude, &self.target).norm());
+        self.last_error = Some(self.goal.error(attitude).norm());
     }
 
-    /// The target attitude.
-    pub fn target(&self) -> &UnitQuaternion<f64> {
-        &self.target
+    /// The goal.
+    pub fn goal(&self) -> &Goal {
+        &self.goal
     }
 
-    /// The reward of one step from the trunk attitude, whether any link pair is in
-    /// contact, and the drive torques.
-    pub fn compute(
-        &mut self,
-        attitude: &UnitQuaternion<f64>,
-        any_contact: bool,
-        tau: &[f64; NUM_JOINTS],
-    ) -> RewardTerms {
-        let e = attitude::error(attitude, &self.target);
+    /// The weights.
+    pub fn config(&self) -> &RewardConfig {
+        &self.cfg
+    }
+
+    /// The attitude terms of a state that no step earned (an episode's first frame),
+    /// with nothing remembered.
+    pub fn peek(&self, attitude: &UnitQuaternion<f64>) -> RewardTerms {
+        let e = self.goal.error(attitude);
+        let w = self.cfg.attitude_weights;
+        let a = [
+            w[0] * (-e.x * e.x).exp(),
+            w[1] * (-e.y * e.y).exp(),
+            w[2] * (-e.z * e.z).exp(),
+        ];
+        RewardTerms {
+            attitude: a,
+            total: a.iter().sum(),
+            ..RewardTerms::default()
+        }
+    }
+
+    /// The reward of one control step.
+    pub fn compute(&mut self, input: &RewardInput<'_>) -> RewardTerms {
+        let RewardInput {
+            attitude,
+            any_contact,
+            tau,
+            qd,
+            feet_under,
+            action_change,
+        } = *input;
+        let e = self.goal.error(attitude);
         let w = self.cfg.attitude_weights;
         let attitude_terms = [
             w[0] * (-e.x * e.x).exp(),
@@ -118,21 +204,53 @@ impl RewardState {
             Some(before) => self.cfg.progress * (before - now),
             None => 0.0,
         };
+        let c = &self.cfg;
+        let joint_speed = if c.joint_speed != 0.0 {
+            c.joint_speed * qd.iter().map(|v| v * v).sum::<f64>() / NUM_JOINTS as f64
+        } else {
+            0.0
+        };
+        let power = if c.power != 0.0 {
+            c.power * tau.iter().zip(qd).map(|(t, v)| (t * v).abs()).sum::<f64>()
+        } else {
+            0.0
+        };
+        let action_rate = c.action_rate * action_change;
+        let stance = c.stance * feet_under as f64 / 4.0;
+        let landing = joint_speed + power + action_rate + stance;
         RewardTerms {
             attitude: attitude_terms,
             self_collision,
             motor_reversal,
             progress,
-            total: attitude_terms.iter().sum::<f64>() + self_collision + motor_reversal + progress,
+            landing,
+            total: attitude_terms.iter().sum::<f64>()
+                + self_collision
+                + motor_reversal
+                + progress
+                + landing,
         }
     }
 
-    /// The terms for a frame, by name, with their sum under `total`.
-    pub fn terms(&mut self, frame: &Frame) -> BTreeMap<String, f64> {
+    /// The terms for a frame, by name, with their sum under `total`; `feet_under` and
+    /// `action_change` as in [`RewardInput`].
+    pub fn terms(
+        &mut self,
+        frame: &Frame,
+        feet_under: usize,
+        action_change: f64,
+    ) -> BTreeMap<String, f64> {
         let [w, x, y, z] = frame.quat_wxyz;
         let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
-        self.compute(&q, !frame.self_collisions.is_empty(), &frame.tau)
-            .to_map()
+        self.compute(&RewardInput {
+            attitude: &q,
+            any_contact: !frame.self_collisions.is_empty(),
+            tau: &frame.tau,
+            qd: &frame.qd,
+            feet_under,
+            action_change,
+        })
+        .to_map()
     }
 }
 
@@ -147,6 +265,9 @@ pub struct RewardTerms {
     pub motor_reversal: f64,
     /// The progress term (0 unless its weight is set).
     pub progress: f64,
+    /// The landing-ready terms together: joint speed, action rate, power and stance (0
+    /// unless their weights are set).
+    pub landing: f64,
     /// Their sum.
     pub total: f64,
 }
@@ -159,6 +280,7 @@ impl RewardTerms {
             self_collision: self.self_collision + o.self_collision,
             motor_reversal: self.motor_reversal + o.motor_reversal,
             progress: self.progress + o.progress,
+            landing: self.landing + o.landing,
             total: self.total + o.total,
         }
     }
@@ -170,6 +292,7 @@ impl RewardTerms {
             self_collision: self.self_collision * k,
             motor_reversal: self.motor_reversal * k,
             progress: self.progress * k,
+            landing: self.landing * k,
             total: self.total * k,
         }
     }
@@ -183,6 +306,7 @@ impl RewardTerms {
             ("r2_self_collision".to_string(), self.self_collision),
             ("r2_motor_reversal".to_string(), self.motor_reversal),
             ("shaping_progress".to_string(), self.progress),
+            ("landing".to_string(), self.landing),
             ("total".to_string(), self.total),
         ])
     }
@@ -191,15 +315,15 @@ impl RewardTerms {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use astrodog_sim::{Robot, SelfContact, Sim, SimConfig};
+    use astrodog_sim::{attitude, Robot, SelfContact, Sim, SimConfig};
 
     fn frame_at(rpy_deg: [f64; 3]) -> Frame {
         let robot = Robot::a1();
-        let init = astrodog_sim::InitialState {
-            attitude_rpy: rpy_deg.map(f64::to_radians),
-            body_rate: [0.0; 3],
-            joints: robot.nominal_pose(),
-        };
+        let init = astrodog_sim::InitialState::at_rest(
+            rpy_deg.map(f64::to_radians),
+            [0.0; 3],
+            robot.nominal_pose(),
+        );
         Sim::new(robot, SimConfig::default(), &init)
             .unwrap()
             .frame()
@@ -212,8 +336,9 @@ mod tests {
             for err in [120.0f64, 60.0, 30.0, 10.0, 1.0, 0.0] {
                 let mut rpy = [0.0; 3];
                 rpy[axis] = if axis == 0 { err.min(85.0) } else { err };
-                let mut r = RewardState::new(RewardConfig::default(), UnitQuaternion::identity());
-                let terms = r.terms(&frame_at(rpy));
+                let mut r =
+                    RewardState::new(RewardConfig::default(), Goal::from_euler([0.0; 3], false));
+                let terms = r.terms(&frame_at(rpy), 0, 0.0);
                 let key = ["r1_roll", "r1_pitch", "r1_yaw"][axis];
                 assert!(
                     terms[key] > last,
@@ -232,9 +357,9 @@ mod tests {
     #[test]
     fn penalties_fire_exactly_when_they_should() {
         let mut f = frame_at([0.0; 3]);
-        let mut r = RewardState::new(RewardConfig::default(), UnitQuaternion::identity());
+        let mut r = RewardState::new(RewardConfig::default(), Goal::from_euler([0.0; 3], false));
         f.tau = [1.0; 12];
-        let t = r.terms(&f);
+        let t = r.terms(&f, 0, 0.0);
         assert_eq!(t["r2_self_collision"], 0.0);
         assert_eq!(
             t["r2_motor_reversal"], 0.0,
@@ -246,13 +371,13 @@ mod tests {
             links: [0, 5],
             depth_m: 0.001,
         }];
-        let t = r.terms(&f);
+        let t = r.terms(&f, 0, 0.0);
         assert_eq!(t["r2_self_collision"], -0.03);
         assert!(
             (t["r2_motor_reversal"] + 0.002).abs() < 1e-12,
             "two joints reversed"
         );
-        let t = r.terms(&f);
+        let t = r.terms(&f, 0, 0.0);
         assert_eq!(t["r2_motor_reversal"], 0.0, "same signs again: no reversal");
         let sum = t["r1_roll"]
             + t["r1_pitch"]
@@ -268,17 +393,31 @@ mod tests {
             progress: 2.0,
             ..RewardConfig::default()
         };
-        let mut off = RewardState::new(RewardConfig::default(), UnitQuaternion::identity());
-        let mut r = RewardState::new(cfg, UnitQuaternion::identity());
+        let mut off = RewardState::new(RewardConfig::default(), Goal::from_euler([0.0; 3], false));
+        let mut r = RewardState::new(cfg, Goal::from_euler([0.0; 3], false));
         let start = attitude::from_euler([0.0, 100f64.to_radians(), 0.0]);
         r.start_from(&start);
         let tau = [0.0; NUM_JOINTS];
+        fn input<'a>(q: &'a UnitQuaternion<f64>, tau: &'a [f64; NUM_JOINTS]) -> RewardInput<'a> {
+            RewardInput {
+                attitude: q,
+                any_contact: false,
+                tau,
+                qd: tau,
+                feet_under: 0,
+                action_change: 0.0,
+            }
+        }
         let mut sum = 0.0;
         // toward the target, past a detour, and on to 10 deg
         for pitch in [90.0f64, 95.0, 60.0, 20.0, 10.0] {
             let q = attitude::from_euler([0.0, pitch.to_radians(), 0.0]);
-            let t = r.compute(&q, false, &tau);
-            assert_eq!(off.compute(&q, false, &tau).progress, 0.0, "off by default");
+            let t = r.compute(&input(&q, &tau));
+            assert_eq!(
+                off.compute(&input(&q, &tau)).progress,
+                0.0,
+                "off by default"
+            );
             assert!((t.total - t.attitude.iter().sum::<f64>() - t.progress).abs() < 1e-12);
             sum += t.progress;
         }
@@ -286,8 +425,47 @@ mod tests {
         assert!((sum - 2.0 * 90f64.to_radians()).abs() < 1e-9, "{sum}");
         let back = attitude::from_euler([0.0, 30f64.to_radians(), 0.0]);
         assert!(
-            r.compute(&back, false, &tau).progress < 0.0,
+            r.compute(&input(&back, &tau)).progress < 0.0,
             "turning away costs"
+        );
+    }
+
+    #[test]
+    fn landing_terms_are_off_by_default_and_push_the_way_their_weights_say() {
+        let tau = [2.0; NUM_JOINTS];
+        let qd = [3.0; NUM_JOINTS];
+        let q = UnitQuaternion::identity();
+        let input = RewardInput {
+            attitude: &q,
+            any_contact: false,
+            tau: &tau,
+            qd: &qd,
+            feet_under: 3,
+            action_change: 0.5,
+        };
+        let mut off = RewardState::new(RewardConfig::default(), Goal::from_euler([0.0; 3], false));
+        assert_eq!(off.compute(&input).landing, 0.0);
+        let cfg = RewardConfig {
+            joint_speed: -0.01,
+            action_rate: -0.1,
+            power: -0.001,
+            stance: 0.2,
+            ..RewardConfig::default()
+        };
+        let mut on = RewardState::new(cfg, Goal::from_euler([0.0; 3], false));
+        let t = on.compute(&input);
+        let expected = -0.01 * 9.0 - 0.1 * 0.5 - 0.001 * 72.0 + 0.2 * 0.75;
+        assert!((t.landing - expected).abs() < 1e-12, "{}", t.landing);
+        assert!((t.total - t.attitude.iter().sum::<f64>() - t.landing).abs() < 1e-12);
+        let still = RewardInput {
+            qd: &[0.0; NUM_JOINTS],
+            feet_under: 4,
+            action_change: 0.0,
+            ..input
+        };
+        assert!(
+            on.compute(&still).landing > t.landing,
+            "still legs under the body pay more"
         );
     }
 }

@@ -4,7 +4,7 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-use astrodog_sim::{Result, Sim, SimError, TrajectoryHeader};
+use astrodog_sim::{Result, Scenario, Sim, SimError, TrajectoryHeader};
 
 use crate::runner::{EpisodeSummary, FrameSink, StepRecord};
 
@@ -26,13 +26,15 @@ fn io_err(path: &Path, source: std::io::Error) -> SimError {
 }
 
 impl TrajectoryWriter {
-    /// Creates the file and writes the header.
-    pub fn create(path: impl AsRef<Path>, sim: &Sim, scenario: &str) -> Result<Self> {
+    /// Creates the file and writes the header (with the scenario's perturbation).
+    pub fn create(path: impl AsRef<Path>, sim: &Sim, scenario: &Scenario) -> Result<Self> {
         let path = path.as_ref().to_path_buf();
         let tmp = path.with_extension("json.partial");
         let file = File::create(&tmp).map_err(|e| io_err(&tmp, e))?;
         let mut out = BufWriter::new(file);
-        let header = TrajectoryHeader::new(sim.robot(), scenario, sim.config().control_hz);
+        let mut header =
+            TrajectoryHeader::new(sim.robot(), &scenario.name, sim.config().control_hz);
+        header.perturb = Some(&scenario.perturb);
         let h = serde_json::to_string(&header).map_err(|e| SimError::Config(e.to_string()))?;
         // open the header object and leave it open for frames and summary
         write!(out, "{},\"frames\":[", &h[..h.len() - 1]).map_err(|e| io_err(&tmp, e))?;

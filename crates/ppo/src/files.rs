@@ -441,6 +441,8 @@ pub struct Policy {
     log_std: Vec<f32>,
     /// `(shift, scale)` of the observation normaliser, when training normalised.
     normalizer: Option<(Vec<f32>, Vec<f32>)>,
+    /// The normaliser's mean and variance as stored, for a warm start.
+    obs_stats: (Vec<f32>, Vec<f32>),
     metadata: BTreeMap<String, String>,
 }
 
@@ -495,8 +497,24 @@ impl Policy {
             params,
             log_std,
             normalizer: normalize.then(|| normalizer_f32(&mean, &var)),
+            obs_stats: (mean, var),
             metadata,
         })
+    }
+
+    /// The actor's flat parameters.
+    pub(crate) fn actor_params(&self) -> &[f32] {
+        &self.params
+    }
+
+    /// The actor's shape.
+    pub(crate) fn actor_shape(&self) -> &MlpShape {
+        &self.actor
+    }
+
+    /// The observation normaliser's mean and variance.
+    pub(crate) fn obs_stats(&self) -> (&[f32], &[f32]) {
+        (&self.obs_stats.0, &self.obs_stats.1)
     }
 
     /// Every entry of the file's header: the caller's metadata, `format` and `policy.*`.

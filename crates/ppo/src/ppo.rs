@@ -876,6 +876,34 @@ impl Ppo {
         })
     }
 
+    /// Starts from a trained policy (fine-tuning): its actor, log-std and observation
+    /// statistics replace the fresh ones; the critic stays fresh. The statistics count
+    /// as `obs_count` observations, so new data moves them gradually.
+    pub fn warm_start(&mut self, policy: &crate::Policy, obs_count: f64) -> Result<(), PpoError> {
+        let (actor, critic) = (&self.model.actor, &self.model.critic);
+        if policy.actor_shape() != actor {
+            return Err(PpoError::InvalidInput(format!(
+                "the policy's actor is {:?}, this config's {:?}",
+                policy.actor_shape(),
+                actor
+            )));
+        }
+        let mut params = self.model.params.clone();
+        let a = actor.n_params();
+        let c = critic.n_params();
+        params[..a].copy_from_slice(policy.actor_params());
+        params[a + c..].copy_from_slice(policy.log_std());
+        self.model = ActorCritic::from_params(actor.clone(), critic.clone(), params)?;
+        self.adam = Adam::new(self.model.params.len());
+        let (mean, var) = policy.obs_stats();
+        self.normalizer = ObsNormalizer::from_parts(
+            mean.iter().map(|&x| x as f64).collect(),
+            var.iter().map(|&x| x as f64).collect(),
+            obs_count.max(1e-4),
+        );
+        Ok(())
+    }
+
     /// The config this learner was made with.
     pub fn config(&self) -> &PpoConfig {
         &self.cfg

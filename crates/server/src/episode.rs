@@ -7,7 +7,6 @@ use std::time::{Duration, Instant};
 
 use astrodog_env::{attitude_error, run_episode, Episode, FrameSink, RewardConfig, StepRecord};
 use astrodog_sim::{attitude, InitialState, Robot, Scenario, Sim, SimError};
-use nalgebra::UnitQuaternion;
 
 use crate::catalog::{PolicyLoader, PolicySource};
 use crate::error::{ClientError, ErrorCode};
@@ -93,9 +92,9 @@ pub struct EpisodePlan {
     pub policy: PolicySource,
 }
 
-/// A scenario's target attitude, as the runner computes it.
-pub fn target_attitude(sc: &Scenario) -> UnitQuaternion<f64> {
-    attitude::from_euler(sc.target.attitude_deg.map(f64::to_radians))
+/// A scenario's goal, as the runner computes it.
+pub fn target_attitude(sc: &Scenario) -> attitude::Goal {
+    sc.goal()
 }
 
 /// Returned by the sink to stop the runner when the viewer cancels.
@@ -105,7 +104,7 @@ fn cancelled() -> SimError {
 
 struct ViewerSink<'a> {
     episode: u64,
-    target: UnitQuaternion<f64>,
+    target: attitude::Goal,
     outbox: &'a Outbox,
     playback: &'a Playback,
     seq: u64,

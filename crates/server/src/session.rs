@@ -152,7 +152,7 @@ impl Session {
             joint_names: astrodog_sim::JOINT_NAMES,
             link_names: self.app.robot.link_names(),
             target_quat_wxyz: {
-                let q = episode::target_attitude(&plan.scenario);
+                let q = episode::target_attitude(&plan.scenario).target;
                 [q.w, q.i, q.j, q.k]
             },
             speed,

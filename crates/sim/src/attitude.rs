@@ -32,6 +32,53 @@ pub fn error(q: &UnitQuaternion<f64>, target: &UnitQuaternion<f64>) -> Vector3<f
     (target.inverse() * q).scaled_axis()
 }
 
+/// A maneuver's goal: a target attitude, or with `free_yaw` any attitude that differs
+/// from it by a turn about the target's own up axis (a landing site: its slope matters,
+/// the heading on it does not).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Goal {
+    /// The target attitude.
+    pub target: UnitQuaternion<f64>,
+    /// Any heading about the target's up axis will do.
+    pub free_yaw: bool,
+}
+
+impl Goal {
+    /// A goal from a target's `[roll, pitch, yaw]` (rad).
+    pub fn from_euler(rpy: [f64; 3], free_yaw: bool) -> Self {
+        Self {
+            target: from_euler(rpy),
+            free_yaw,
+        }
+    }
+
+    /// The attitude relative to the nearest attitude of the goal: `target^-1 q`, and
+    /// with a free yaw, less the turn about the target's up axis that brings it
+    /// closest (the twist of the swing-twist decomposition, so that what remains
+    /// turns about a horizontal axis: a pure tilt).
+    pub fn relative(&self, q: &UnitQuaternion<f64>) -> UnitQuaternion<f64> {
+        let rel = self.target.inverse() * q;
+        if !self.free_yaw {
+            return rel;
+        }
+        let r = rel.quaternion();
+        let k = (r.w * r.w + r.k * r.k).sqrt();
+        if k < 1e-12 {
+            // upside down by a half turn about a horizontal axis: every heading is as far
+            return rel;
+        }
+        let twist =
+            UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(r.w / k, 0.0, 0.0, r.k / k));
+        twist.inverse() * rel
+    }
+
+    /// Per-axis error (rad): the rotation vector of [`Goal::relative`], in the
+    /// target's body axes (with a free yaw, its z component is 0).
+    pub fn error(&self, q: &UnitQuaternion<f64>) -> Vector3<f64> {
+        self.relative(q).scaled_axis()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -79,5 +126,31 @@ mod tests {
         assert!((e.x + 0.5).abs() < 1e-12);
         let e = error(&from_euler([0.0, 0.0, 1.2]), &from_euler([0.0, 0.0, 0.2]));
         assert!((e.z - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_free_yaw_goal_ignores_the_heading_about_the_target_up_axis() {
+        let slope = [10f64.to_radians(), -20f64.to_radians(), 0.0];
+        let fixed = Goal::from_euler(slope, false);
+        let free = Goal::from_euler(slope, true);
+        for yaw in [-170.0f64, -60.0, 0.0, 35.0, 120.0] {
+            // on the slope, at any heading about its normal: no error
+            let on = fixed.target
+                * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw.to_radians());
+            assert!(free.error(&on).norm() < 1e-9, "yaw {yaw}");
+            if yaw != 0.0 {
+                assert!(fixed.error(&on).norm() > 0.5f64.to_radians());
+            }
+            // tilted off it by 30 deg about a horizontal axis: that tilt, whatever the heading
+            let tilt = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 30f64.to_radians());
+            let off = on * tilt;
+            let e = free.error(&off);
+            assert!((e.norm() - 30f64.to_radians()).abs() < 1e-9, "{e}");
+            assert!(e.z.abs() < 1e-12);
+            // the tilt is the angle between the body's up axis and the slope normal
+            let up = off * Vector3::z();
+            let n = fixed.target * Vector3::z();
+            assert!((up.angle(&n) - e.norm()).abs() < 1e-9);
+        }
     }
 }

@@ -76,6 +76,8 @@ pub struct SimConfig {
     pub kp: f64,
     /// PD damping (N m s / rad), the seed's Kd.
     pub kd: f64,
+    /// The drive's torque limit is the URDF's effort times this.
+    pub torque_limit_scale: f64,
 }
 
 impl Default for SimConfig {
@@ -91,6 +93,7 @@ impl Default for SimConfig {
             self_collision: SelfCollision::Resolve,
             kp: 10.0,
             kd: 1.0,
+            torque_limit_scale: 1.0,
         }
     }
 }
@@ -120,6 +123,9 @@ impl SimConfig {
         }
         if !(self.kp.is_finite() && self.kp >= 0.0 && self.kd.is_finite() && self.kd >= 0.0) {
             return bad("kp and kd must be finite and non-negative");
+        }
+        if !(self.torque_limit_scale.is_finite() && self.torque_limit_scale > 0.0) {
+            return bad("torque_limit_scale must be finite and positive");
         }
         Ok(())
     }

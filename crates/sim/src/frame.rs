@@ -124,6 +124,9 @@ pub struct TrajectoryHeader<'a> {
     pub joint_names: [&'static str; NUM_JOINTS],
     /// Link names in the order of `link_poses`.
     pub link_names: Vec<String>,
+    /// The perturbation in force (the scenario's `[perturb]`, every field written).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub perturb: Option<&'a crate::Perturbation>,
 }
 
 /// Format tag of trajectory files.
@@ -138,6 +141,7 @@ impl<'a> TrajectoryHeader<'a> {
             control_hz,
             joint_names: JOINT_NAMES,
             link_names: robot.link_names(),
+            perturb: None,
         }
     }
 }

@@ -14,6 +14,7 @@ pub mod attitude;
 mod config;
 mod error;
 mod frame;
+mod perturb;
 pub mod reference;
 mod robot;
 mod scenario;
@@ -23,6 +24,7 @@ mod sim;
 pub use config::{Fidelity, SelfCollision, SimConfig};
 pub use error::{Result, SimError};
 pub use frame::{Frame, FrameRecord, SelfContact, TrajectoryHeader, TRAJECTORY_FORMAT};
+pub use perturb::Perturbation;
 pub use robot::{
     Geometry, Inertial, JointLimits, Link, LinkJoint, Pose, Robot, Shape, JOINT_NAMES, NUM_JOINTS,
 };
@@ -37,6 +39,20 @@ impl Scenario {
             attitude_rpy: self.initial.attitude_deg.map(f64::to_radians),
             body_rate: self.initial.body_rate_dps.map(f64::to_radians),
             joints: self.initial_joints(robot)?,
+            base_pos: self.initial.base_pos_m,
+            base_velocity: self.initial.base_velocity_mps,
         })
+    }
+
+    /// The one way every command builds a scenario's simulator: the robot with the
+    /// scenario's model errors, the drive with its gains, at its initial state.
+    /// `fidelity` overrides the scenario's own.
+    pub fn build_sim(&self, robot: &Robot, fidelity: Option<Fidelity>) -> Result<Sim> {
+        let init = self.initial_state(robot)?;
+        Sim::new(
+            self.perturb.apply_to(robot)?,
+            self.sim_config(fidelity),
+            &init,
+        )
     }
 }

@@ -193,7 +193,7 @@ impl Robot {
         Self::from_urdf(urdf)
     }
 
-    fn from_urdf(urdf: urdf_rs::Robot) -> Result<Self> {
+    pub(crate) fn from_urdf(urdf: urdf_rs::Robot) -> Result<Self> {
         let shape_err = |m: String| SimError::UrdfShape(m);
         if urdf.links.is_empty() {
             return Err(shape_err("no links".into()));

@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::{Fidelity, SimConfig};
 use crate::error::{one_line, Result, SimError};
+use crate::perturb::Perturbation;
 use crate::robot::{Robot, JOINT_NAMES, NUM_JOINTS};
 
 /// A scenario as written in `tests/scenarios/*.toml`.
@@ -38,6 +39,9 @@ pub struct Scenario {
     /// Success criterion.
     #[serde(default)]
     pub success: Option<Success>,
+    /// Perturbations of sensing, actuation and the model (none by default).
+    #[serde(default, skip_serializing_if = "Perturbation::is_nominal")]
+    pub perturb: Perturbation,
 }
 
 fn default_control_hz() -> f64 {
@@ -55,9 +59,15 @@ pub struct Initial {
     /// Trunk attitude `[roll, pitch, yaw]` (deg), see [`crate::attitude`].
     #[serde(default)]
     pub attitude_deg: [f64; 3],
-    /// Trunk angular velocity about its body x, y, z axes (deg/s).
+    /// Trunk angular velocity about its body x, y, z axes (deg/s): the takeoff's tumble.
     #[serde(default)]
     pub body_rate_dps: [f64; 3],
+    /// Position of the trunk's origin (m, world frame).
+    #[serde(default)]
+    pub base_pos_m: [f64; 3],
+    /// Velocity of the centre of mass (m/s, world frame): the takeoff's linear velocity.
+    #[serde(default)]
+    pub base_velocity_mps: [f64; 3],
     /// Joint angles (rad) by URDF joint name; joints not named take the nominal pose,
     /// the middle of each joint's range ([`Robot::nominal_pose`]).
     #[serde(default)]
@@ -71,6 +81,10 @@ pub struct Target {
     /// Target attitude `[roll, pitch, yaw]` (deg).
     #[serde(default)]
     pub attitude_deg: [f64; 3],
+    /// Any heading about the target's up axis will do: a landing site, whose slope
+    /// matters and not the heading on it (errors are then tilts only).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub free_yaw: bool,
 }
 
 /// When a maneuver counts as a success.
@@ -150,6 +164,19 @@ impl Scenario {
                 "initial.body_rate_dps = {r:?} must be finite and within 3600 deg/s"
             ));
         }
+        for (what, v, max) in [
+            ("initial.base_pos_m", &self.initial.base_pos_m, 1000.0),
+            (
+                "initial.base_velocity_mps",
+                &self.initial.base_velocity_mps,
+                100.0,
+            ),
+        ] {
+            if !finite(v) || v.iter().any(|x| x.abs() > max) {
+                return Err(format!("{what} = {v:?} must be finite and within {max}"));
+            }
+        }
+        self.perturb.validate(self.control_hz)?;
         if self.planar {
             let a = &self.initial.attitude_deg;
             let t = &self.target.attitude_deg;
@@ -159,9 +186,11 @@ impl Scenario {
                 || t[2] != 0.0
                 || r[0] != 0.0
                 || r[2] != 0.0
+                || self.initial.base_pos_m[1] != 0.0
+                || self.initial.base_velocity_mps[1] != 0.0
             {
                 return Err(
-                    "a planar scenario turns about pitch only: roll, yaw and their rates must be 0"
+                    "a planar scenario turns about pitch only and moves in x and z: roll, yaw, their rates and the y of base_pos_m and base_velocity_mps must be 0"
                         .into(),
                 );
             }
@@ -187,12 +216,18 @@ impl Scenario {
     }
 
     /// Simulator settings of this scenario; `fidelity` overrides the scenario's own.
+    /// The drive's gains and torque limit are the nominal ones times the perturbation's
+    /// scales.
     pub fn sim_config(&self, fidelity: Option<Fidelity>) -> SimConfig {
+        let nominal = SimConfig::default();
         SimConfig {
             control_hz: self.control_hz,
             gravity: self.gravity_mps2,
             planar: self.planar,
-            ..SimConfig::default()
+            kp: nominal.kp * self.perturb.kp_scale,
+            kd: nominal.kd * self.perturb.kd_scale,
+            torque_limit_scale: self.perturb.torque_limit_scale,
+            ..nominal
         }
         .with_fidelity(fidelity.or(self.fidelity).unwrap_or_default())
     }
@@ -217,6 +252,14 @@ impl Scenario {
             }
         }
         Ok(q)
+    }
+
+    /// The goal of the maneuver: the one place the target attitude is made.
+    pub fn goal(&self) -> crate::attitude::Goal {
+        crate::attitude::Goal::from_euler(
+            self.target.attitude_deg.map(f64::to_radians),
+            self.target.free_yaw,
+        )
     }
 
     /// Number of control steps in an episode.

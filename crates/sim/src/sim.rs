@@ -24,6 +24,23 @@ pub struct InitialState {
     pub body_rate: [f64; 3],
     /// Joint angles (rad), canonical order.
     pub joints: [f64; NUM_JOINTS],
+    /// Position of the trunk's origin (m, world frame).
+    pub base_pos: [f64; 3],
+    /// Velocity of the centre of mass (m/s, world frame).
+    pub base_velocity: [f64; 3],
+}
+
+impl InitialState {
+    /// At rest at the world origin: an attitude, body rates and joint angles.
+    pub fn at_rest(attitude_rpy: [f64; 3], body_rate: [f64; 3], joints: [f64; NUM_JOINTS]) -> Self {
+        Self {
+            attitude_rpy,
+            body_rate,
+            joints,
+            base_pos: [0.0; 3],
+            base_velocity: [0.0; 3],
+        }
+    }
 }
 
 /// Total momentum of the robot and its natural scale.
@@ -156,6 +173,8 @@ impl Sim {
             .iter()
             .chain(&init.body_rate)
             .chain(&init.joints)
+            .chain(&init.base_pos)
+            .chain(&init.base_velocity)
             .all(|v| v.is_finite());
         if !finite {
             return Err(SimError::Config("initial state must be finite".into()));
@@ -176,9 +195,14 @@ impl Sim {
         let mut options = UrdfLoaderOptions {
             create_colliders_from_collision_shapes: cfg.self_collision != SelfCollision::Off,
             enable_joint_collisions: false,
-            shift: RPose::from_rotation(RRot::from_xyzw(
-                q.i as f32, q.j as f32, q.k as f32, q.w as f32,
-            )),
+            shift: RPose::from_parts(
+                RVec::new(
+                    init.base_pos[0] as f32,
+                    init.base_pos[1] as f32,
+                    init.base_pos[2] as f32,
+                ),
+                RRot::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32),
+            ),
             ..Default::default()
         };
         // Friction between two links acts at contact points that lie a penetration depth
@@ -340,7 +364,10 @@ impl Sim {
                     cfg.kp as f32,
                     cfg.kd as f32,
                 );
-                data.set_motor_max_force(JointAxis::AngX, robot.limits[k].effort as f32);
+                data.set_motor_max_force(
+                    JointAxis::AngX,
+                    (robot.limits[k].effort * cfg.torque_limit_scale) as f32,
+                );
             }
             // Joint angles: displace from the URDF's zero pose.
             mb.forward_kinematics(&bodies, true);
@@ -414,7 +441,8 @@ impl Sim {
             l0 += s.inertia * w_world + s.mass * r.cross(&w_world.cross(&r));
         }
         let kin = sim.kinematics();
-        sim.set_root_velocity_for(&kin, &Vector3::zeros(), &l0);
+        let p0 = Vector3::from(init.base_velocity) * sim.total_mass;
+        sim.set_root_velocity_for(&kin, &p0, &l0);
         let m = sim.momentum();
         sim.p_target = m.linear;
         sim.l_target = m.angular;
@@ -498,7 +526,7 @@ impl Sim {
         let q = self.joint_positions();
         let qd = self.joint_velocities();
         std::array::from_fn(|k| {
-            let e = self.robot.limits[k].effort;
+            let e = self.robot.limits[k].effort * self.cfg.torque_limit_scale;
             (self.cfg.kp * (self.targets[k] - q[k]) - self.cfg.kd * qd[k]).clamp(-e, e)
         })
     }

@@ -40,6 +40,11 @@ pub struct RunConfig {
     /// targets, are of the order of one step's reward instead of 1/(1 - gamma) times it.
     #[serde(default)]
     pub reward_scale: Option<f64>,
+    /// Start from this trained policy (path relative to the config) instead of fresh
+    /// weights: its actor, action noise and observation statistics, with a fresh critic
+    /// (fine-tuning; the policy must have this config's network and observation).
+    #[serde(default)]
+    pub init_policy: Option<PathBuf>,
 }
 
 fn default_batch() -> usize {
@@ -131,18 +136,7 @@ impl TrainConfig {
         if r.threads > 256 {
             return Err("run: threads must be at most 256".into());
         }
-        let w = &self.reward.attitude_weights;
-        if !w
-            .iter()
-            .chain([
-                &self.reward.self_collision,
-                &self.reward.motor_reversal,
-                &self.reward.progress,
-            ])
-            .all(|x| x.is_finite())
-        {
-            return Err("reward: weights must be finite".into());
-        }
+        self.reward.validate()?;
         Ok(scenario)
     }
 

@@ -154,3 +154,65 @@ pub fn attitude_plot(
     }
     root.present().map_err(err)
 }
+
+/// One family of a robustness sweep: its name, the unit of its levels, and per policy a
+/// label and `(level, success rate)` points.
+pub type SweepFamily = (String, String, Vec<(String, Vec<(f64, f64)>)>);
+
+/// Success rate against perturbation level, one panel per family, one line per policy.
+pub fn robustness_plot(
+    families: &[SweepFamily],
+    title: &str,
+    path: &Path,
+) -> Result<(), TrainError> {
+    fonts();
+    let cols = 3;
+    let rows = families.len().div_ceil(cols).max(1);
+    let root = BitMapBackend::new(path, (1200, 300 * rows as u32 + 40)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let root = root.titled(title, ("sans-serif", 24)).map_err(err)?;
+    let panels = root.split_evenly((rows, cols));
+    for (area, (name, unit, lines)) in panels.iter().zip(families) {
+        let x_max = lines
+            .iter()
+            .flat_map(|l| l.1.iter().map(|p| p.0))
+            .fold(1e-6, f64::max);
+        let mut chart = ChartBuilder::on(area)
+            .caption(name.as_str(), ("sans-serif", 18))
+            .margin(10)
+            .x_label_area_size(30)
+            .y_label_area_size(45)
+            .build_cartesian_2d(0.0..x_max * 1.05, 0.0..1.05)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .x_desc(unit.as_str())
+            .y_desc("success")
+            .draw()
+            .map_err(err)?;
+        for (i, (label, points)) in lines.iter().enumerate() {
+            let color = Palette99::pick(i).to_rgba();
+            chart
+                .draw_series(LineSeries::new(
+                    points.iter().copied(),
+                    color.stroke_width(2),
+                ))
+                .map_err(err)?
+                .label(label.as_str())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 16, y)], color.stroke_width(2))
+                });
+            chart
+                .draw_series(points.iter().map(|p| Circle::new(*p, 3, color.filled())))
+                .map_err(err)?;
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::LowerLeft)
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(err)?;
+    }
+    root.present().map_err(err)
+}

@@ -3,10 +3,12 @@
 
 use std::path::Path;
 
-use astrodog_env::{action_to_targets, observation_len, observe, AttitudeEncoding, Controller};
+use astrodog_env::{
+    action_to_targets, observation_len, observe, AttitudeEncoding, Controller, ScriptController,
+    Sensed, ZeroPolicy,
+};
 use astrodog_ppo::Policy;
-use astrodog_sim::{attitude, Frame, Robot, Scenario, JOINT_NAMES, NUM_JOINTS};
-use nalgebra::UnitQuaternion;
+use astrodog_sim::{attitude::Goal, Robot, Scenario, Script, JOINT_NAMES, NUM_JOINTS};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -16,15 +18,13 @@ use crate::TrainError;
 pub struct PolicyController {
     policy: Policy,
     robot: Robot,
-    target: UnitQuaternion<f64>,
+    goal: Goal,
     encoding: AttitudeEncoding,
     name: String,
     sample: Option<ChaCha8Rng>,
     obs: Vec<f32>,
-    /// Control steps per decision, and the targets held between decisions.
+    /// Control steps per decision (the stepper holds the targets in between).
     decimation: usize,
-    held: Option<[f64; NUM_JOINTS]>,
-    tick: usize,
 }
 
 impl PolicyController {
@@ -96,10 +96,8 @@ impl PolicyController {
         Ok(Self {
             policy,
             decimation,
-            held: None,
-            tick: 0,
             robot: robot.clone(),
-            target: attitude::from_euler(scenario.target.attitude_deg.map(f64::to_radians)),
+            goal: scenario.goal(),
             encoding,
             name: shown,
             sample: None,
@@ -120,36 +118,27 @@ impl PolicyController {
 }
 
 impl Controller for PolicyController {
-    fn targets(&mut self, frame: &Frame) -> [f64; NUM_JOINTS] {
-        // a new episode restarts at t = 0: decide afresh there
-        if frame.t == 0.0 {
-            self.tick = 0;
-        }
-        let tick = self.tick;
-        self.tick += 1;
-        if let Some(held) = self.held.filter(|_| tick % self.decimation != 0) {
-            return held;
-        }
-        let t = self.decide(frame);
-        self.held = Some(t);
-        t
+    fn targets(&mut self, sensed: &Sensed) -> [f64; NUM_JOINTS] {
+        self.decide(sensed)
     }
 
     fn describe(&self) -> String {
         format!("policy {}", self.name)
     }
+
+    fn decimation(&self) -> usize {
+        self.decimation
+    }
 }
 
 impl PolicyController {
-    /// The policy's targets for one frame's state.
-    fn decide(&mut self, frame: &Frame) -> [f64; NUM_JOINTS] {
-        let [w, x, y, z] = frame.quat_wxyz;
-        let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
+    /// The policy's targets for a sensed state.
+    fn decide(&mut self, sensed: &Sensed) -> [f64; NUM_JOINTS] {
         observe(
-            &frame.q,
-            &frame.qd,
-            &q,
-            &self.target,
+            &sensed.q,
+            &sensed.qd,
+            &sensed.attitude,
+            &self.goal,
             self.encoding,
             &mut self.obs,
         );
@@ -163,4 +152,66 @@ impl PolicyController {
             Err(_) => self.robot.nominal_pose(),
         }
     }
+}
+
+/// What drives the joints in an episode, as a command names it.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ControllerSpec {
+    /// The built-in zero-action policy.
+    Zero,
+    /// A trained policy file; `sample` seeds sampled actions instead of the mean.
+    Policy {
+        /// The safetensors file.
+        path: std::path::PathBuf,
+        /// Seed for sampled actions, or None for the mean action.
+        sample: Option<u64>,
+    },
+    /// Scripted joint targets from a TOML file.
+    Script(std::path::PathBuf),
+}
+
+impl ControllerSpec {
+    /// From a command line's `--script` and `--policy` (a file, or `zero`): the script
+    /// wins, then the policy, then the zero policy.
+    pub fn from_args(script: Option<&Path>, policy: Option<&str>) -> Self {
+        match (script, policy) {
+            (Some(p), _) => ControllerSpec::Script(p.to_path_buf()),
+            (None, Some("zero")) | (None, None) => ControllerSpec::Zero,
+            (None, Some(p)) => ControllerSpec::Policy {
+                path: p.into(),
+                sample: None,
+            },
+        }
+    }
+}
+
+/// The one place a controller is built, for every command: a policy checked against
+/// the robot and the scenario, a script from the scenario's initial joint angles, or
+/// the zero policy.
+pub fn build_controller(
+    spec: &ControllerSpec,
+    robot: &Robot,
+    scenario: &Scenario,
+) -> Result<Box<dyn Controller + Send>, TrainError> {
+    Ok(match spec {
+        ControllerSpec::Zero => Box::new(ZeroPolicy::new(robot)),
+        ControllerSpec::Policy { path, sample } => {
+            let c = PolicyController::load(path, robot, scenario)?;
+            Box::new(match sample {
+                Some(seed) => c.sampling(*seed),
+                None => c,
+            })
+        }
+        ControllerSpec::Script(path) => {
+            let script = Script::from_file(path).map_err(|e| TrainError::Policy(e.to_string()))?;
+            let hold = scenario
+                .initial_joints(robot)
+                .map_err(|e| TrainError::Policy(e.to_string()))?;
+            Box::new(ScriptController::new(
+                script,
+                hold,
+                path.display().to_string(),
+            ))
+        }
+    })
 }

@@ -172,7 +172,7 @@ fn run_part(
     let mut obs = vec![0.0f32; n * obs_dim];
     let mut next_obs = vec![0.0f32; obs_dim];
     for _ in 0..steps {
-        for (i, env) in envs.iter().enumerate() {
+        for (i, env) in envs.iter_mut().enumerate() {
             env.observe(&mut obs[i * obs_dim..(i + 1) * obs_dim]);
         }
         let t0 = Instant::now();
@@ -216,7 +216,7 @@ fn run_part(
             part.bootstrap.push(boot);
         }
     }
-    for (i, env) in envs.iter().enumerate() {
+    for (i, env) in envs.iter_mut().enumerate() {
         env.observe(&mut obs[i * obs_dim..(i + 1) * obs_dim]);
     }
     part.last_values = ppo

@@ -258,13 +258,23 @@ pub fn train(
         truncate_metrics(&opts.out, progress.update)?;
         (ppo, progress)
     } else {
-        let ppo = Ppo::new(
+        let mut ppo = Ppo::new(
             obs_dim,
             NUM_JOINTS,
             cfg.ppo.clone(),
             stream_seed(cfg.run.seed, u64::MAX, 0),
         )
         .map_err(|e| TrainError::Ppo(e.to_string()))?;
+        if let Some(init) = &cfg.run.init_policy {
+            let path = loaded.path.parent().unwrap_or(Path::new(".")).join(init);
+            let policy = astrodog_ppo::Policy::load(&path)
+                .map_err(|e| TrainError::Policy(format!("run.init_policy: {e}")))?;
+            // as many observations as ten batches of decisions
+            let count = 10.0 * (cfg.run.batch_steps / cfg.task.decimation) as f64;
+            ppo.warm_start(&policy, count).map_err(|e| {
+                TrainError::Policy(format!("run.init_policy {}: {e}", path.display()))
+            })?;
+        }
         let _ = std::fs::remove_file(metrics_path(&opts.out));
         (
             ppo,

@@ -68,9 +68,10 @@ fn actions(policy: &Path) -> Vec<f64> {
     let robot = Robot::a1();
     let sc = astrodog_sim::Scenario::from_file(repo("tests/scenarios/pitch30_2s.toml")).unwrap();
     let mut c = PolicyController::load(policy, &robot, &sc).unwrap();
-    let init = sc.initial_state(&robot).unwrap();
-    let sim = astrodog_sim::Sim::new(robot, sc.sim_config(None), &init).unwrap();
-    astrodog_env::Controller::targets(&mut c, &sim.frame()).to_vec()
+    let sim = sc.build_sim(&robot, None).unwrap();
+    let mut stepper = astrodog_env::Stepper::new(sim, sc, Default::default(), 1);
+    let sensed = stepper.sensed().clone();
+    astrodog_env::Controller::targets(&mut c, &sensed).to_vec()
 }
 
 #[test]
@@ -184,8 +185,7 @@ fn a_decimated_policy_trains_in_control_steps_and_holds_its_targets() {
     let sc = astrodog_sim::Scenario::from_file(repo("tests/scenarios/pitch30_2s.toml")).unwrap();
     let mut c = PolicyController::load(&out.join("policy.safetensors"), &robot, &sc).unwrap();
     assert_eq!(c.metadata()["decimation"], "4");
-    let init = sc.initial_state(&robot).unwrap();
-    let sim = astrodog_sim::Sim::new(robot, sc.sim_config(None), &init).unwrap();
+    let sim = sc.build_sim(&robot, None).unwrap();
     let mut ep = astrodog_env::Episode::new(sim, sc);
     let mut sink = Targets(Vec::new());
     astrodog_env::run_episode(&mut ep, &mut c, Default::default(), &mut [&mut sink]).unwrap();

@@ -1,0 +1,394 @@
+//! The one stepping path: every control step of every command (training, `run`,
+//! `eval`, `serve`, `record`, `bench`) passes here. It holds a decision for
+//! `decimation` control steps, delays targets by the scenario's latency, builds what the
+//! controller senses (with the scenario's noise and bias), steps the simulator and
+//! computes the reward.
+
+use std::collections::VecDeque;
+
+use astrodog_sim::{attitude::Goal, Perturbation, Result, Scenario, Sim, NUM_JOINTS};
+use nalgebra::{UnitQuaternion, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::controller::Controller;
+use crate::reward::{RewardConfig, RewardInput, RewardState, RewardTerms};
+
+/// The names of the four feet, FL, FR, RL, RR.
+pub const FEET: [&str; 4] = ["FL_foot", "FR_foot", "RL_foot", "RR_foot"];
+
+/// The state as the controller's sensors report it at a decision.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Sensed {
+    /// Time (s) since the episode's start.
+    pub t: f64,
+    /// Joint angles (rad), canonical order.
+    pub q: [f64; NUM_JOINTS],
+    /// Joint speeds (rad/s).
+    pub qd: [f64; NUM_JOINTS],
+    /// Trunk attitude as measured.
+    pub attitude: UnitQuaternion<f64>,
+}
+
+/// A standard normal draw (Box-Muller), so that noise needs no further dependency.
+fn normal(rng: &mut ChaCha8Rng) -> f64 {
+    let u1: f64 = 1.0 - rng.random::<f64>();
+    let u2: f64 = rng.random();
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+/// A scenario's episode under way: the simulator and everything that stands between it
+/// and a controller.
+pub struct Stepper {
+    sim: Sim,
+    scenario: Scenario,
+    goal: Goal,
+    reward: RewardState,
+    decimation: usize,
+    tick: usize,
+    latency: usize,
+    /// Decided targets not yet in effect, oldest first.
+    in_flight: VecDeque<[f64; NUM_JOINTS]>,
+    /// The targets the drive acts on now.
+    applied: [f64; NUM_JOINTS],
+    /// The latest decision (held until the next).
+    decided: [f64; NUM_JOINTS],
+    /// Summed squared change of the latest decision against the one before (rad^2).
+    action_change: f64,
+    noise: ChaCha8Rng,
+    bias: UnitQuaternion<f64>,
+    sensed: Option<(usize, Sensed)>,
+    feet: Vec<usize>,
+}
+
+impl Stepper {
+    /// Starts a scenario's episode with a simulator built for it
+    /// ([`Scenario::build_sim`]); the controller decides every `decimation` control
+    /// steps.
+    pub fn new(sim: Sim, scenario: Scenario, reward: RewardConfig, decimation: usize) -> Self {
+        let goal = scenario.goal();
+        let mut rs = RewardState::new(reward, goal);
+        rs.start_from(&sim.attitude());
+        let p = &scenario.perturb;
+        let bias = UnitQuaternion::from_scaled_axis(Vector3::from(
+            p.attitude_bias_deg.map(f64::to_radians),
+        ));
+        let q0 = sim.joint_positions();
+        let feet = FEET
+            .iter()
+            .filter_map(|n| sim.robot().link_index(n))
+            .collect();
+        Self {
+            latency: p.latency_steps(scenario.control_hz),
+            noise: ChaCha8Rng::seed_from_u64(p.seed),
+            bias,
+            sim,
+            goal,
+            reward: rs,
+            decimation: decimation.max(1),
+            tick: 0,
+            in_flight: VecDeque::new(),
+            applied: q0,
+            decided: q0,
+            action_change: 0.0,
+            sensed: None,
+            feet,
+            scenario,
+        }
+    }
+
+    /// The simulator.
+    pub fn sim(&self) -> &Sim {
+        &self.sim
+    }
+
+    /// The scenario (with the perturbation in force).
+    pub fn scenario(&self) -> &Scenario {
+        &self.scenario
+    }
+
+    /// The perturbation in force.
+    pub fn perturbation(&self) -> &Perturbation {
+        &self.scenario.perturb
+    }
+
+    /// The goal (target attitude, and whether its heading is free).
+    pub fn goal(&self) -> &Goal {
+        &self.goal
+    }
+
+    /// Control steps taken.
+    pub fn steps(&self) -> usize {
+        self.tick
+    }
+
+    /// Whether the next control step starts with a new decision.
+    pub fn decision_due(&self) -> bool {
+        self.tick % self.decimation == 0
+    }
+
+    /// The targets the drive acts on now (after the latency).
+    pub fn applied_targets(&self) -> &[f64; NUM_JOINTS] {
+        &self.applied
+    }
+
+    /// What the controller senses now: the true state with the scenario's noise and
+    /// bias. Drawn once per control step (asking twice gives the same reading).
+    pub fn sensed(&mut self) -> &Sensed {
+        if self.sensed.as_ref().is_none_or(|(t, _)| *t != self.tick) {
+            let p = &self.scenario.perturb;
+            let mut q = self.sim.joint_positions();
+            let mut qd = self.sim.joint_velocities();
+            let mut att = self.sim.attitude() * self.bias;
+            if p.attitude_noise_deg > 0.0 {
+                let s = p.attitude_noise_deg.to_radians();
+                let n = Vector3::new(
+                    normal(&mut self.noise),
+                    normal(&mut self.noise),
+                    normal(&mut self.noise),
+                ) * s;
+                att *= UnitQuaternion::from_scaled_axis(n);
+            }
+            if p.joint_noise_rad > 0.0 {
+                for v in &mut q {
+                    *v += p.joint_noise_rad * normal(&mut self.noise);
+                }
+            }
+            if p.joint_speed_noise_radps > 0.0 {
+                for v in &mut qd {
+                    *v += p.joint_speed_noise_radps * normal(&mut self.noise);
+                }
+            }
+            let s = Sensed {
+                t: self.sim.time(),
+                q,
+                qd,
+                attitude: att,
+            };
+            self.sensed = Some((self.tick, s));
+        }
+        &self.sensed.as_ref().expect("just set").1
+    }
+
+    /// Sets the decision that the next control steps hold.
+    pub fn decide(&mut self, targets: [f64; NUM_JOINTS]) {
+        self.action_change = targets
+            .iter()
+            .zip(&self.decided)
+            .map(|(a, b)| (a - b) * (a - b))
+            .sum();
+        self.decided = targets;
+    }
+
+    /// One control step with a controller: it decides when a decision is due, from
+    /// what it senses.
+    pub fn control_step(&mut self, controller: &mut dyn Controller) -> Result<RewardTerms> {
+        if self.decision_due() {
+            let s = self.sensed().clone();
+            let t = controller.targets(&s);
+            self.decide(t);
+        }
+        self.advance()
+    }
+
+    /// One control step with the decision held: the decided targets enter the latency
+    /// line, the oldest in it drives the joints, the simulator steps, and the step's
+    /// reward is returned.
+    pub fn advance(&mut self) -> Result<RewardTerms> {
+        self.in_flight.push_back(self.decided);
+        if self.in_flight.len() > self.latency {
+            self.applied = self.in_flight.pop_front().expect("not empty");
+        }
+        let change = if self.decision_due() {
+            std::mem::take(&mut self.action_change)
+        } else {
+            0.0
+        };
+        self.sim.step(&self.applied)?;
+        self.tick += 1;
+        let feet_under = if self.reward_needs_feet() {
+            self.feet_under()
+        } else {
+            0
+        };
+        Ok(self.reward.compute(&RewardInput {
+            attitude: &self.sim.attitude(),
+            any_contact: !self.sim.self_contacts().is_empty(),
+            tau: &self.sim.pd_torques(),
+            qd: &self.sim.joint_velocities(),
+            feet_under,
+            action_change: change,
+        }))
+    }
+
+    fn reward_needs_feet(&self) -> bool {
+        self.reward.config().stance != 0.0
+    }
+
+    /// How many of the four feet are below the trunk's plane (in the trunk frame).
+    pub fn feet_under(&self) -> usize {
+        let (p0, r0) = self.sim.link_pose(0);
+        self.feet
+            .iter()
+            .filter(|&&i| (r0.inverse() * (self.sim.link_pose(i).0 - p0)).z < 0.0)
+            .count()
+    }
+
+    /// The reward terms of the initial state, which no step earned (the attitude terms
+    /// alone; nothing is changed).
+    pub fn initial_terms(&self) -> RewardTerms {
+        self.reward.peek(&self.sim.attitude())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use astrodog_sim::Robot;
+
+    fn scenario(perturb: &str) -> Scenario {
+        Scenario::from_toml(
+            &format!(
+                "name = \"s\"\nduration_s = 0.2\ncontrol_hz = 240.0\n\
+                 [initial]\nattitude_deg = [0.0, 30.0, 0.0]\n[perturb]\n{perturb}\n"
+            ),
+            "test",
+        )
+        .unwrap()
+    }
+
+    fn stepper(perturb: &str, decimation: usize) -> Stepper {
+        let sc = scenario(perturb);
+        let sim = sc.build_sim(&Robot::a1(), None).unwrap();
+        Stepper::new(sim, sc, RewardConfig::default(), decimation)
+    }
+
+    /// Counts its decisions; each decision's targets differ.
+    struct Counter {
+        base: [f64; NUM_JOINTS],
+        calls: usize,
+        times: Vec<f64>,
+    }
+
+    impl Controller for Counter {
+        fn targets(&mut self, sensed: &Sensed) -> [f64; NUM_JOINTS] {
+            self.calls += 1;
+            self.times.push(sensed.t);
+            self.base.map(|q| q + 0.01 * self.calls as f64)
+        }
+        fn describe(&self) -> String {
+            "counter".into()
+        }
+    }
+
+    fn counter() -> Counter {
+        Counter {
+            base: Robot::a1().nominal_pose(),
+            calls: 0,
+            times: vec![],
+        }
+    }
+
+    #[test]
+    fn latency_delays_every_decision_by_whole_control_steps() {
+        let (mut plain, mut late) = (stepper("", 1), stepper("latency_s = 0.0125", 1));
+        let q0 = *late.applied_targets();
+        let (mut c1, mut c2) = (counter(), counter());
+        let mut applied = (vec![], vec![]);
+        for _ in 0..12 {
+            plain.control_step(&mut c1).unwrap();
+            late.control_step(&mut c2).unwrap();
+            applied.0.push(*plain.applied_targets());
+            applied.1.push(*late.applied_targets());
+        }
+        // three steps at 240 Hz: the initial joint angles hold until the first arrives
+        for t in &applied.1[..3] {
+            assert_eq!(*t, q0);
+        }
+        assert_eq!(&applied.1[3..], &applied.0[..9]);
+    }
+
+    #[test]
+    fn the_controller_decides_every_decimation_steps_and_the_stepper_holds() {
+        let mut s = stepper("", 4);
+        let mut c = counter();
+        let mut applied = vec![];
+        for _ in 0..12 {
+            s.control_step(&mut c).unwrap();
+            applied.push(*s.applied_targets());
+        }
+        assert_eq!(c.calls, 3);
+        let dt = 1.0 / 240.0;
+        for (k, t) in c.times.iter().enumerate() {
+            assert!(
+                (t - 4.0 * k as f64 * dt).abs() < 1e-9,
+                "decision {k} at {t}"
+            );
+        }
+        assert!(applied[..4].iter().all(|a| *a == applied[0]));
+        assert_ne!(applied[3], applied[4]);
+    }
+
+    #[test]
+    fn nominal_sensing_is_the_truth_and_noise_has_its_size_and_seed() {
+        let mut s = stepper("", 1);
+        let truth = s.sim().attitude();
+        assert_eq!(s.sensed().attitude, truth);
+        let q = s.sensed().q;
+        assert_eq!(q, s.sim().joint_positions());
+        let noisy = "attitude_noise_deg = 2.0\njoint_noise_rad = 0.01\nseed = 7";
+        let run = |p: &str| {
+            let mut s = stepper(p, 1);
+            let mut c = counter();
+            let mut angles = vec![];
+            let mut joint = vec![];
+            for _ in 0..48 {
+                let sensed = s.sensed().clone();
+                angles.push(sensed.attitude.angle_to(&s.sim().attitude()).to_degrees());
+                joint.push(sensed.q[0] - s.sim().joint_positions()[0]);
+                // asking again in the same step reads the same
+                assert_eq!(*s.sensed(), sensed);
+                s.control_step(&mut c).unwrap();
+            }
+            (angles, joint)
+        };
+        let (a, j) = run(noisy);
+        // the angle of a 3-D normal error of 2 deg per axis has rms 2 sqrt(3) deg
+        let rms = (a.iter().map(|x| x * x).sum::<f64>() / a.len() as f64).sqrt();
+        assert!((2.4..4.6).contains(&rms), "attitude noise rms {rms}");
+        let jrms = (j.iter().map(|x| x * x).sum::<f64>() / j.len() as f64).sqrt();
+        assert!((0.006..0.014).contains(&jrms), "joint noise rms {jrms}");
+        assert_eq!(run(noisy), (a.clone(), j), "a seed repeats its noise");
+        assert_ne!(run("attitude_noise_deg = 2.0\nseed = 8").0, a);
+        // a bias alone is a constant rotation in body axes
+        let mut b = stepper("attitude_bias_deg = [0.0, 2.0, 0.0]", 1);
+        let seen = b.sensed().attitude;
+        let err = b.sim().attitude().inverse() * seen;
+        assert!((err.scaled_axis() - Vector3::new(0.0, 2f64.to_radians(), 0.0)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn a_drive_perturbation_changes_the_motion_and_the_torque_clamp() {
+        let run = |p: &str| {
+            let mut s = stepper(p, 1);
+            let mut c = counter();
+            let mut tau_max: f64 = 0.0;
+            for _ in 0..24 {
+                s.control_step(&mut c).unwrap();
+                tau_max = s
+                    .sim()
+                    .pd_torques()
+                    .iter()
+                    .fold(tau_max, |m, t| m.max(t.abs()));
+            }
+            (s.sim().joint_positions(), tau_max, s.sim().config().kp)
+        };
+        let (q, _, kp) = run("");
+        let (q_soft, _, kp_soft) = run("kp_scale = 0.8\nkd_scale = 1.2");
+        assert!((kp_soft - 0.8 * kp).abs() < 1e-12);
+        assert_ne!(q, q_soft);
+        let (_, tau, _) = run("torque_limit_scale = 0.01");
+        let limit = 0.01 * Robot::a1().limits[0].effort;
+        assert!(tau <= limit + 1e-9, "{tau} beyond the scaled limit {limit}");
+    }
+}
