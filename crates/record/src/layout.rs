@@ -24,6 +24,9 @@ pub const ATTITUDE: &str = "attitude";
 pub const JOINTS: &str = "joints";
 /// Reward terms: `/reward/<term>`.
 pub const REWARD: &str = "reward";
+
+/// Root of the landing metrics' series: work done so far (J), joint speed rms (rad/s).
+pub const LANDING: &str = "landing";
 /// Self-collision summary: `/self_collision/pairs` (count) and `/self_collision/events`
 /// (text log of contacts starting and ending).
 pub const SELF_COLLISION: &str = "self_collision";

@@ -92,6 +92,9 @@ pub struct Recorder {
     link_names: Vec<String>,
     marker_at: Vec<[f32; 3]>,
     target_deg: [f64; 3],
+    /// Control step (s), and the drive's work so far (J).
+    dt: f64,
+    work_j: f64,
     marked: BTreeSet<usize>,
     touching: BTreeSet<[usize; 2]>,
     styled_terms: BTreeSet<String>,
@@ -362,6 +365,8 @@ impl Recorder {
             link_names: robot.link_names(),
             marker_at,
             target_deg: scenario.target.attitude_deg,
+            dt: 1.0 / scenario.control_hz,
+            work_j: 0.0,
             marked: BTreeSet::new(),
             touching: BTreeSet::new(),
             styled_terms: BTreeSet::new(),
@@ -460,6 +465,9 @@ impl Recorder {
         if let Some(file) = &meta.controller_path {
             props = props.with_component::<Text>("controller_file", [file.as_str()]);
         }
+        // the perturbation in force, every field as the scenario's [perturb] spells it
+        let perturb = serde_json::to_string(&s.perturb).unwrap_or_default();
+        props = props.with_component::<Text>("perturb", [perturb]);
         let p = EntityPath::properties().join(&path(["astrodog"]));
         self.rec
             .send_property("astrodog", &props)
@@ -512,6 +520,18 @@ impl Recorder {
                 self.log_static(&p, &SeriesLines::new().with_names([term.as_str()]))?;
             }
             self.log(&p, &Scalars::single(*v))?;
+        }
+        if self.frames > 0 {
+            let power: f64 = f.tau.iter().zip(&f.qd).map(|(t, v)| (t * v).abs()).sum();
+            self.work_j += power * self.dt;
+        }
+        let speed_rms = (f.qd.iter().map(|v| v * v).sum::<f64>() / f.qd.len() as f64).sqrt();
+        for (name, v) in [("work_j", self.work_j), ("joint_speed_rms", speed_rms)] {
+            let p = path([layout::LANDING, name]);
+            if self.frames == 0 {
+                self.log_static(&p, &SeriesLines::new().with_names([name]))?;
+            }
+            self.log(&p, &Scalars::single(v))?;
         }
         self.log_self_collisions(f)?;
         self.frames += 1;
@@ -621,6 +641,26 @@ impl Recorder {
             .with_component::<Text>(
                 "self_collision_steps",
                 [summary.self_collision_steps.to_string()],
+            )
+            .with_component::<Text>("work_j", [format!("{:.3}", summary.work_j)])
+            .with_component::<Text>(
+                "joint_speed_rms_end",
+                [format!("{:.4}", summary.joint_speed_rms_end)],
+            )
+            .with_component::<Text>("torque_rms_end", [format!("{:.4}", summary.torque_rms_end)])
+            .with_component::<Text>(
+                "self_collision_steps_end",
+                [summary.self_collision_steps_end.to_string()],
+            )
+            .with_component::<Text>(
+                "feet_under_trunk_end",
+                [summary.feet_under_trunk_end.to_string()],
+            )
+            .with_component::<Text>(
+                "landing_ready",
+                [summary
+                    .landing_ready
+                    .map_or("no criterion".to_string(), |s| s.to_string())],
             );
         self.rec
             .send_property("summary", &props)

@@ -196,6 +196,26 @@ fn a_recording_holds_the_runners_frames_under_the_urdf_tree() {
         r.property("summary", "steps"),
         Some(summary.steps.to_string())
     );
+    // the landing metrics and the perturbation in force (none here)
+    assert_eq!(
+        r.property("summary", "work_j"),
+        Some(format!("{:.3}", summary.work_j))
+    );
+    assert_eq!(
+        r.property("summary", "landing_ready"),
+        Some(
+            summary
+                .landing_ready
+                .map_or("no criterion".into(), |b| b.to_string())
+        )
+    );
+    let perturb: serde_json::Value =
+        serde_json::from_str(&r.property("astrodog", "perturb").expect("perturb")).unwrap();
+    assert_eq!(perturb["mass_scale"], 1.0);
+    let work = r.scalars("/landing/work_j");
+    assert_eq!(work.len(), steps + 1);
+    assert!((work.last().unwrap().1 - summary.work_j).abs() < 1e-6 * summary.work_j.max(1.0));
+    assert!(work.windows(2).all(|w| w[1].1 >= w[0].1), "work only grows");
     assert!(r.name().is_some_and(|n| n.contains("cat_righting")));
     let views = r.blueprint_views();
     assert_eq!(views.iter().filter(|v| *v == "3D").count(), 1, "{views:?}");
