@@ -29,6 +29,8 @@ pub struct PlayState {
     pub steps_allowed: u32,
     /// The viewer has gone or started another episode: the thread ends.
     pub cancelled: bool,
+    /// The episode stopped on an error: playback commands no longer apply to it.
+    pub failed: bool,
     /// Bumped on every change, so the sink restarts its clock.
     epoch: u64,
 }
@@ -48,6 +50,7 @@ impl Playback {
                 speed,
                 steps_allowed: 0,
                 cancelled: false,
+                failed: false,
                 epoch: 0,
             }),
             changed: Condvar::new(),
@@ -202,6 +205,8 @@ pub fn spawn(
             let _gauge = gauge;
             let id = plan.id;
             let report = |code: ErrorCode, e: String| {
+                // marked before the viewer hears of it, so its next command sees the failure
+                playback.update(|s| s.failed = true, |_| {});
                 let err = ClientError::new(code, e);
                 outbox.push_control(
                     ServerMessage::Error {

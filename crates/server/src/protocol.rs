@@ -17,18 +17,20 @@ pub const MAX_SPEED: f64 = 10.0;
 /// Most frames one `step` may ask for.
 pub const MAX_STEP_FRAMES: u32 = 10_000;
 
-/// A message from a viewer.
+/// A message from a viewer. The messages without fields are empty struct variants, so
+/// that an unknown field is refused in them as in `start` (serde lets unit variants of
+/// an internally tagged enum ignore every other key).
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ClientMessage {
     /// Starts a new episode, ending the viewer's current one.
     Start(StartRequest),
     /// Starts the last `start` again from the beginning.
-    Restart,
+    Restart {},
     /// Holds playback (the simulation waits).
-    Pause,
+    Pause {},
     /// Resumes playback.
-    Play,
+    Play {},
     /// While paused, advances by `frames` control steps (default 1).
     Step {
         /// Control steps to advance.
@@ -41,9 +43,9 @@ pub enum ClientMessage {
         value: f64,
     },
     /// Ends the current episode.
-    Stop,
+    Stop {},
     /// Asks for a `pong`.
-    Ping,
+    Ping {},
 }
 
 /// What to run: a scenario, a policy and optional changes to the start and target.
@@ -83,7 +85,20 @@ pub fn parse(text: &str) -> Result<ClientMessage, ClientError> {
         } else {
             "not a valid message"
         };
-        ClientError::new(code, format!("{what}: {e}"))
+        // serde quotes the offending value as sent: escape its control characters so
+        // the message stays one line
+        let text: String = format!("{what}: {e}")
+            .chars()
+            .flat_map(|c| {
+                let escaped: Vec<char> = if c.is_control() {
+                    c.escape_default().collect()
+                } else {
+                    vec![c]
+                };
+                escaped
+            })
+            .collect();
+        ClientError::new(code, text)
     })
 }
 
@@ -240,7 +255,10 @@ mod tests {
                 .code,
             ErrorCode::BadMessage
         );
-        assert_eq!(parse(r#"{"type":"pause"}"#).unwrap(), ClientMessage::Pause);
+        assert_eq!(
+            parse(r#"{"type":"pause"}"#).unwrap(),
+            ClientMessage::Pause {}
+        );
         assert_eq!(
             parse(r#"{"type":"step","frames":3}"#).unwrap(),
             ClientMessage::Step { frames: Some(3) }
@@ -249,6 +267,25 @@ mod tests {
             parse(r#"{"type":"start","scenario":"pitch","policy":"zero","speed":2}"#).unwrap(),
             ClientMessage::Start(StartRequest { speed: Some(s), .. }) if s == 2.0
         ));
+    }
+
+    #[test]
+    fn a_refusal_quoting_a_newline_stays_one_line() {
+        let e = parse(r#"{"type":"fly\nx"}"#).unwrap_err();
+        assert!(!e.message.contains('\n'), "{:?}", e.message);
+        assert!(e.message.contains("fly\\nx"), "{:?}", e.message);
+    }
+
+    #[test]
+    fn messages_without_fields_refuse_unknown_fields_like_start() {
+        for ty in ["restart", "pause", "play", "stop", "ping"] {
+            let e = parse(&format!(r#"{{"type":"{ty}","x":1}}"#)).unwrap_err();
+            assert_eq!(e.code, ErrorCode::BadMessage, "{ty}: {e:?}");
+            assert!(e.message.contains("unknown field"), "{ty}: {e:?}");
+            assert!(parse(&format!(r#"{{"type":"{ty}"}}"#)).is_ok(), "{ty}");
+        }
+        let e = parse(r#"{"type":"step","frames":2,"x":1}"#).unwrap_err();
+        assert_eq!(e.code, ErrorCode::BadMessage);
     }
 
     #[test]

@@ -188,6 +188,12 @@ impl Session {
                 "no episode: send a start message first",
             ));
         };
+        if c.playback.get().failed {
+            return self.send_error(&ClientError::new(
+                ErrorCode::NoEpisode,
+                format!("episode {} failed: start another", c.id),
+            ));
+        }
         let outbox = &self.outbox;
         c.playback.update(f, |s| {
             outbox.push_control(
@@ -204,15 +210,15 @@ impl Session {
     fn handle(&mut self, msg: ClientMessage) {
         match msg {
             ClientMessage::Start(req) => self.start(req),
-            ClientMessage::Restart => match self.last_start.clone() {
+            ClientMessage::Restart {} => match self.last_start.clone() {
                 Some(req) => self.start(req),
                 None => self.send_error(&ClientError::new(
                     ErrorCode::NoEpisode,
                     "nothing to restart: send a start message first",
                 )),
             },
-            ClientMessage::Pause => self.control(|s| s.paused = true),
-            ClientMessage::Play => self.control(|s| {
+            ClientMessage::Pause {} => self.control(|s| s.paused = true),
+            ClientMessage::Play {} => self.control(|s| {
                 s.paused = false;
                 s.steps_allowed = 0;
             }),
@@ -233,7 +239,7 @@ impl Session {
                 Ok(v) => self.control(|s| s.speed = v),
                 Err(e) => self.send_error(&e),
             },
-            ClientMessage::Stop => {
+            ClientMessage::Stop {} => {
                 if self.current.is_none() {
                     return self.send_error(&ClientError::new(
                         ErrorCode::NoEpisode,
@@ -242,7 +248,7 @@ impl Session {
                 }
                 self.stop_current();
             }
-            ClientMessage::Ping => self.outbox.push_control(ServerMessage::Pong.to_text()),
+            ClientMessage::Ping {} => self.outbox.push_control(ServerMessage::Pong.to_text()),
         }
     }
 }
