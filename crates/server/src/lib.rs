@@ -13,6 +13,7 @@
 #![warn(missing_docs)]
 
 mod catalog;
+mod conn;
 mod episode;
 mod error;
 mod http;
@@ -21,6 +22,7 @@ pub mod protocol;
 mod robot_desc;
 mod session;
 mod stats;
+mod web_root;
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -35,8 +37,10 @@ pub use catalog::{
     SCRIPT_PREFIX, TRAINED_PREFIX, ZERO_POLICY,
 };
 pub use error::{ClientError, ErrorCode, ServerError};
+pub use http::allowed_hosts;
 pub use robot_desc::RobotDescription;
 pub use stats::{LatencySummary, Stats, StatsSnapshot};
+pub use web_root::{WebRoot, PAGE_PACKAGES};
 
 /// The address `astrodog serve` binds by default: loopback only.
 pub const DEFAULT_ADDR: &str = "127.0.0.1:8080";
@@ -58,6 +62,11 @@ pub struct Limits {
     pub message_burst: f64,
     /// A socket write that takes longer than this drops the viewer.
     pub send_timeout: Duration,
+    /// HTTP connections open at once; at the cap, idle ones are closed to make room.
+    pub max_connections: usize,
+    /// Time to send a request's headers, and the longest wait between keep-alive
+    /// requests; a connection that takes longer is closed.
+    pub header_read_timeout: Duration,
 }
 
 impl Default for Limits {
@@ -70,6 +79,8 @@ impl Default for Limits {
             messages_per_s: 20.0,
             message_burst: 40.0,
             send_timeout: Duration::from_secs(20),
+            max_connections: 512,
+            header_read_timeout: Duration::from_secs(10),
         }
     }
 }
@@ -92,6 +103,9 @@ pub struct ServerConfig {
     pub policy_loader: Arc<dyn PolicyLoader>,
     /// Limits.
     pub limits: Limits,
+    /// `Host` names accepted besides the bound address and the loopback names
+    /// (`--allow-host`); `NAME` alone means `NAME:PORT` of the bound port.
+    pub allowed_hosts: Vec<String>,
 }
 
 impl ServerConfig {
@@ -107,6 +121,7 @@ impl ServerConfig {
             robot: Robot::a1(),
             policy_loader: Arc::new(NoTrainedPolicies),
             limits: Limits::default(),
+            allowed_hosts: Vec::new(),
         }
     }
 }
@@ -121,6 +136,12 @@ struct AppState {
     stats: Arc<Stats>,
     next_episode: AtomicU64,
     shutdown: tokio::sync::watch::Receiver<bool>,
+    /// The address bound, for messages.
+    bound: SocketAddr,
+    /// Accepted `Host` values, lower case.
+    allowed_hosts: Vec<String>,
+    /// The page's folder.
+    web: WebRoot,
 }
 
 /// A bound server, ready to run.
@@ -137,6 +158,9 @@ impl Server {
         if !cfg.web_dir.join("index.html").is_file() {
             return Err(ServerError::WebDir { path: cfg.web_dir });
         }
+        let web = WebRoot::new(&cfg.web_dir).map_err(|_| ServerError::WebDir {
+            path: cfg.web_dir.clone(),
+        })?;
         let catalog = Catalog::load(
             &cfg.robot,
             &cfg.scenarios_dir,
@@ -150,6 +174,7 @@ impl Server {
                 addr: cfg.addr,
                 source,
             })?;
+        let bound = listener.local_addr()?;
         let (tx, rx) = tokio::sync::watch::channel(false);
         let app = Arc::new(AppState {
             catalog,
@@ -160,8 +185,11 @@ impl Server {
             stats: Arc::new(Stats::default()),
             next_episode: AtomicU64::new(0),
             shutdown: rx,
+            bound,
+            allowed_hosts: allowed_hosts(bound, &cfg.allowed_hosts),
+            web,
         });
-        let router = http::router(app.clone(), &cfg.web_dir);
+        let router = http::router(app.clone());
         Ok(Self {
             listener,
             router,
@@ -175,6 +203,11 @@ impl Server {
         self.listener
             .local_addr()
             .expect("a bound listener has an address")
+    }
+
+    /// The page's npm packages that are not installed (the page cannot load without them).
+    pub fn missing_packages(&self) -> Vec<&'static str> {
+        self.app.web.missing_packages()
     }
 
     /// The server's counters.
@@ -192,15 +225,15 @@ impl Server {
             signal.await;
             let _ = tx.send(true);
         };
-        use axum::serve::ListenerExt;
-        // frames are small writes: without TCP_NODELAY, Nagle's algorithm and delayed
-        // ACKs hold them back for up to 40 ms
-        let listener = self.listener.tap_io(|tcp| {
-            let _ = tcp.set_nodelay(true);
-        });
-        axum::serve(listener, self.router)
-            .with_graceful_shutdown(graceful)
-            .await?;
+        conn::serve(
+            self.listener,
+            self.router,
+            &self.app.limits,
+            self.app.stats.clone(),
+            graceful,
+            Duration::from_secs(5),
+        )
+        .await;
         Ok(())
     }
 }
@@ -227,9 +260,18 @@ pub fn serve_blocking(cfg: ServerConfig) -> Result<(), ServerError> {
     rt.block_on(async move {
         let server = Server::bind(cfg).await?;
         let addr = server.local_addr();
+        let missing = server.missing_packages();
+        if !missing.is_empty() {
+            eprintln!(
+                "warning: the page's npm packages are not installed ({}): the page cannot run until `{}`",
+                missing.join(", "),
+                server.app.web.install_command()
+            );
+        }
         if !addr.ip().is_loopback() {
             eprintln!(
-                "warning: serving on {addr}, reachable from other machines: anyone who can reach it can run simulations here"
+                "warning: serving on {addr}, reachable from other machines: anyone who can reach it can run simulations here (an SSH tunnel to loopback is safer); Host names answered: {} (more with --allow-host)",
+                server.app.allowed_hosts.join(", ")
             );
         }
         println!("astrodog serve: open {} (Ctrl-C to stop)", url_for(addr));

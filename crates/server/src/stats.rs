@@ -19,6 +19,8 @@ pub struct Stats {
     episodes_started: AtomicU64,
     frames_sent: AtomicU64,
     frames_dropped: AtomicU64,
+    connections: AtomicUsize,
+    connection_cap_hits: AtomicU64,
     /// Microseconds from a frame leaving the simulator to its write to the socket.
     latency_us: Mutex<VecDeque<u32>>,
 }
@@ -36,6 +38,10 @@ pub struct StatsSnapshot {
     pub frames_sent: u64,
     /// Frames dropped for viewers that did not keep up.
     pub frames_dropped: u64,
+    /// Open HTTP connections (WebSockets leave this count once upgraded).
+    pub connections: usize,
+    /// Times a connection arrived with every connection slot taken.
+    pub connection_cap_hits: u64,
     /// Latency from simulation to socket over the recent frames (ms).
     pub latency_ms: LatencySummary,
 }
@@ -85,6 +91,16 @@ impl Stats {
         self.gauge(|s| &s.episodes_running)
     }
 
+    /// Counts an open HTTP connection while the returned guard lives.
+    pub fn connection(self: &Arc<Self>) -> Gauge {
+        self.gauge(|s| &s.connections)
+    }
+
+    /// A connection arrived while every connection slot was taken.
+    pub fn connection_cap_hit(&self) {
+        self.connection_cap_hits.fetch_add(1, Ordering::Relaxed);
+    }
+
     /// Open viewer connections.
     pub fn viewers(&self) -> usize {
         self.viewers.load(Ordering::Relaxed)
@@ -129,6 +145,8 @@ impl Stats {
             episodes_started: self.episodes_started.load(Ordering::Relaxed),
             frames_sent: self.frames_sent.load(Ordering::Relaxed),
             frames_dropped: self.frames_dropped.load(Ordering::Relaxed),
+            connections: self.connections.load(Ordering::Relaxed),
+            connection_cap_hits: self.connection_cap_hits.load(Ordering::Relaxed),
             latency_ms: LatencySummary {
                 samples: lat.len(),
                 p50: pct(0.5),
