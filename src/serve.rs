@@ -10,24 +10,15 @@ use astrodog_server::PolicyLoader;
 use astrodog_sim::{InitialState, Robot, Scenario};
 
 /// Trained policies (`policies/*.safetensors`) through astrodog-train.
-struct TrainedPolicies;
+struct TrainedPolicies {
+    robot: Robot,
+}
 
 impl PolicyLoader for TrainedPolicies {
     fn check(&self, path: &Path) -> Result<(), String> {
-        // the listing only needs a safetensors file; whether the policy fits the robot
-        // and the scenario's rate is checked, with its reason, when an episode starts
-        let bytes = std::fs::read(path).map_err(|e| format!("cannot read: {e}"))?;
-        let header = bytes
-            .get(..8)
-            .map(|b| u64::from_le_bytes(b.try_into().unwrap_or([0; 8])) as usize);
-        match header {
-            Some(n) if n <= bytes.len() - 8 => {
-                serde_json::from_slice::<serde_json::Value>(&bytes[8..8 + n])
-                    .map(|_| ())
-                    .map_err(|_| "not a safetensors file".into())
-            }
-            _ => Err("not a safetensors file".into()),
-        }
+        // whether the policy fits a scenario's rate and kind is checked, with its
+        // reason, when an episode starts
+        astrodog_train::PolicyController::check(path, &self.robot).map_err(|e| e.to_string())
     }
 
     fn load(
@@ -67,6 +58,10 @@ pub struct ServeArgs {
     /// Viewers connected at once.
     #[arg(long, default_value_t = 64)]
     max_viewers: usize,
+    /// Also answer requests whose Host is NAME (or NAME:PORT), e.g. this machine's name
+    /// when binding another address than loopback; repeatable. Any other Host is refused.
+    #[arg(long = "allow-host", value_name = "NAME")]
+    allow_host: Vec<String>,
 }
 
 /// Serves until Ctrl-C.
@@ -77,7 +72,10 @@ pub fn run(args: ServeArgs) -> Result<()> {
     cfg.scripts_dir = args.scripts;
     cfg.policies_dir = args.policies;
     cfg.robot = super::load_robot(&args.urdf)?;
-    cfg.policy_loader = Arc::new(TrainedPolicies);
+    cfg.policy_loader = Arc::new(TrainedPolicies {
+        robot: cfg.robot.clone(),
+    });
+    cfg.allowed_hosts = args.allow_host;
     cfg.limits.max_viewers = args.max_viewers;
     astrodog_server::serve_blocking(cfg)?;
     Ok(())

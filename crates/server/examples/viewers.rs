@@ -3,17 +3,47 @@
 //!
 //! `cargo run --release -p astrodog-server --example viewers -- [VIEWERS] [SPEED]
 //! [SCENARIO] [POLICY]` (defaults 20, 1, cat_righting, script/cat_righting), from the
-//! repository root. The server runs in this process on a loopback port; the viewers
-//! read every frame and parse it as JSON, as a page would.
+//! repository root; POLICY may be a trained one (`policy/pitch`), loaded as
+//! `astrodog serve` loads it (astrodog-train's `PolicyController`). The server runs in
+//! this process on a loopback port; the viewers read every frame and parse it as JSON,
+//! as a page would.
 
 use std::net::SocketAddr;
+use std::path::Path;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use astrodog_server::{Server, ServerConfig};
+use astrodog_env::Controller;
+use astrodog_server::{PolicyLoader, Server, ServerConfig};
+use astrodog_sim::{InitialState, Robot, Scenario};
+use astrodog_train::PolicyController;
 use futures_util::{SinkExt, StreamExt};
 use serde::Deserialize;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio_tungstenite::tungstenite::Message;
+
+/// Trained policies as `astrodog serve` loads them.
+struct TrainedPolicies {
+    robot: Robot,
+}
+
+impl PolicyLoader for TrainedPolicies {
+    fn check(&self, path: &Path) -> Result<(), String> {
+        PolicyController::check(path, &self.robot).map_err(|e| e.to_string())
+    }
+
+    fn load(
+        &self,
+        path: &Path,
+        robot: &Robot,
+        scenario: &Scenario,
+        _init: &InitialState,
+    ) -> Result<Box<dyn Controller>, String> {
+        PolicyController::load(path, robot, scenario)
+            .map(|c| Box::new(c) as Box<dyn Controller>)
+            .map_err(|e| e.to_string())
+    }
+}
 
 #[derive(Deserialize)]
 struct Msg {
@@ -23,6 +53,9 @@ struct Msg {
     frame: Option<FrameT>,
     #[serde(default)]
     dropped: Option<u64>,
+    /// In `end`: frames the episode produced.
+    #[serde(default)]
+    frames: Option<u64>,
 }
 
 #[derive(Deserialize)]
@@ -32,6 +65,7 @@ struct FrameT {
 
 struct Outcome {
     frames: u64,
+    expected: u64,
     bytes: u64,
     dropped: u64,
     sim_s: f64,
@@ -43,7 +77,7 @@ async fn viewer(addr: SocketAddr, start: String) -> Outcome {
         .await
         .expect("connect");
     ws.send(Message::text(start)).await.expect("send");
-    let (mut frames, mut bytes, mut dropped) = (0u64, 0u64, 0u64);
+    let (mut frames, mut bytes, mut dropped, mut expected) = (0u64, 0u64, 0u64, 0u64);
     let (mut first, mut last) = (None, None);
     while let Some(Ok(m)) = ws.next().await {
         let Message::Text(text) = m else { continue };
@@ -59,6 +93,7 @@ async fn viewer(addr: SocketAddr, start: String) -> Outcome {
             }
             "end" => {
                 dropped = msg.dropped.unwrap_or(0);
+                expected = msg.frames.unwrap_or(0);
                 break;
             }
             "error" => panic!("server error: {text}"),
@@ -68,6 +103,7 @@ async fn viewer(addr: SocketAddr, start: String) -> Outcome {
     let (f, l) = (first.expect("frames"), last.expect("frames"));
     Outcome {
         frames,
+        expected,
         bytes,
         dropped,
         sim_s: l.1 - f.1,
@@ -91,7 +127,12 @@ async fn main() {
     let speed: f64 = args.get(1).map_or(1.0, |a| a.parse().expect("SPEED"));
     let scenario = args.get(2).cloned().unwrap_or("cat_righting".into());
     let policy = args.get(3).cloned().unwrap_or("script/cat_righting".into());
-    let server = Server::bind(ServerConfig::in_repo(".", "127.0.0.1:0".parse().unwrap()))
+    let mut cfg = ServerConfig::in_repo(".", "127.0.0.1:0".parse().unwrap());
+    cfg.policy_loader = Arc::new(TrainedPolicies {
+        robot: cfg.robot.clone(),
+    });
+    cfg.limits.max_viewers = cfg.limits.max_viewers.max(n);
+    let server = Server::bind(cfg)
         .await
         .expect("server (run from the repository root)");
     let addr = server.local_addr();
@@ -127,6 +168,14 @@ async fn main() {
         "  frames delivered: {frames} in {wall:.2} s = {:.0} frames/s ({:.1} MB/s), dropped {dropped}",
         frames as f64 / wall,
         bytes as f64 / wall / 1e6
+    );
+    let got = |f: fn(&Outcome) -> u64| out.iter().map(f).collect::<Vec<_>>();
+    let per_viewer = got(|o| o.frames);
+    println!(
+        "  frames per viewer: min {} max {} of {} produced",
+        per_viewer.iter().min().unwrap_or(&0),
+        per_viewer.iter().max().unwrap_or(&0),
+        got(|o| o.expected).iter().max().unwrap_or(&0)
     );
     let l = &s["latency_ms"];
     println!(
