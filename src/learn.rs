@@ -28,6 +28,10 @@ pub struct TrainArgs {
     /// Continue exactly from the checkpoint in the output directory.
     #[arg(long)]
     resume: bool,
+    /// When the output directory already holds a run, move it aside to DIR.old-N (it is
+    /// never deleted) and start afresh.
+    #[arg(long, conflicts_with = "resume")]
+    force: bool,
 }
 
 /// `astrodog eval`.
@@ -76,7 +80,8 @@ impl astrodog_env::FrameSink for ErrorTrace {
     }
 }
 
-/// Runs `train`, with a progress bar, and saves a checkpoint on Ctrl-C.
+/// Runs `train`, with a progress bar, and saves a checkpoint on Ctrl-C or SIGTERM (what a
+/// cluster scheduler sends); a second Ctrl-C exits at once.
 pub fn train_cmd(args: TrainArgs, robot: Robot) -> Result<()> {
     // refuse a bad config before any work starts
     let loaded = TrainConfig::load(&args.config)?;
@@ -92,8 +97,11 @@ pub fn train_cmd(args: TrainArgs, robot: Robot) -> Result<()> {
     {
         let stop = stop.clone();
         ctrlc::set_handler(move || {
-            eprintln!("\nstopping after this update; a checkpoint will be saved");
-            stop.store(true, Ordering::SeqCst);
+            if stop.swap(true, Ordering::SeqCst) {
+                eprintln!("\nstopped at once, without a checkpoint");
+                std::process::exit(130);
+            }
+            eprintln!("\nstopping after this update; a checkpoint will be saved (Ctrl-C again to stop at once)");
         })
         .context("cannot install the Ctrl-C handler")?;
     }
@@ -107,6 +115,7 @@ pub fn train_cmd(args: TrainArgs, robot: Robot) -> Result<()> {
         steps: Some(total),
         out: out.clone(),
         resume: args.resume,
+        force: args.force,
     };
     let summary = train(&opts, &robot, &stop, &mut |rec, _| {
         bar.set_position(rec.steps.min(total));
@@ -179,6 +188,15 @@ fn scenario_files(path: &Path) -> Result<Vec<PathBuf>> {
         Ok(files)
     } else {
         Ok(vec![path.to_path_buf()])
+    }
+}
+
+/// `x` with two decimals, never `-0.00`: a value that rounds to zero prints as zero.
+fn fixed2(x: f64) -> String {
+    let s = format!("{x:.2}");
+    match s.strip_prefix('-') {
+        Some(rest) if rest.chars().all(|c| c == '0' || c == '.') => rest.to_string(),
+        _ => s,
     }
 }
 
@@ -298,7 +316,9 @@ pub fn eval_cmd(args: EvalArgs, robot: Robot) -> Result<()> {
         success_rate: successes / n,
         mean_final_error_deg: mean_err,
         largest_corrected_deg: won.iter().map(|w| w.0).fold(0.0, f64::max),
-        mean_time_to_tolerance_s: won.iter().map(|w| w.1).sum::<f64>() / won.len().max(1) as f64,
+        // a float sum starts at -0.0: fold from +0.0 so no success reads "-0.00 s"
+        mean_time_to_tolerance_s: won.iter().map(|w| w.1).fold(0.0, |a, b| a + b)
+            / won.len().max(1) as f64,
         worst_time_to_tolerance_s: won.iter().map(|w| w.1).fold(0.0, f64::max),
         // an episode whose start is its target turns no axis: nothing is cross-axis there
         max_cross_axis_error_deg: episodes
@@ -314,12 +334,10 @@ pub fn eval_cmd(args: EvalArgs, robot: Robot) -> Result<()> {
     } else {
         for e in &report.episodes {
             let s = &e.summary;
+            let [r, p, y] = s.final_error_deg.map(fixed2);
             println!(
-                "{:<28} final roll {:>7.2} pitch {:>7.2} yaw {:>7.2} deg  {}",
+                "{:<28} final roll {r:>7} pitch {p:>7} yaw {y:>7} deg  {}",
                 e.scenario,
-                s.final_error_deg[0],
-                s.final_error_deg[1],
-                s.final_error_deg[2],
                 if s.success == Some(true) {
                     "success"
                 } else {
@@ -328,12 +346,12 @@ pub fn eval_cmd(args: EvalArgs, robot: Robot) -> Result<()> {
             );
         }
         println!(
-            "success rate {:.1}% over {} episodes; largest angle corrected {:.0} deg; within tolerance after {:.2} s on average, {:.2} s at worst; largest cross-axis error {:.1} deg",
+            "success rate {:.1}% over {} episodes; largest angle corrected {:.0} deg; within tolerance after {} s on average, {} s at worst; largest cross-axis error {:.1} deg",
             report.success_rate * 100.0,
             report.episodes.len(),
             report.largest_corrected_deg,
-            report.mean_time_to_tolerance_s,
-            report.worst_time_to_tolerance_s,
+            fixed2(report.mean_time_to_tolerance_s),
+            fixed2(report.worst_time_to_tolerance_s),
             report.max_cross_axis_error_deg
         );
     }

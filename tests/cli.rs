@@ -265,7 +265,7 @@ fn bad_scripts_and_policies_fail_cleanly() {
     let out = out.to_str().unwrap();
     let sc = "tests/scenarios/pitch.toml";
     let unknown = write(
-        "unknown.toml",
+        "unknown_joint_script.toml",
         "[[joint]]\nname = \"FL_elbow\"\noffset = 0.0\n",
     );
     fails_with(
@@ -440,4 +440,145 @@ fn eval_runs_a_set_and_reports_the_success_rate() {
     assert_eq!(eps.len(), 15, "pitch -140..140 in steps of 20");
     // the zero policy holds still: only the level start succeeds
     assert!((v["success_rate"].as_f64().unwrap() - 1.0 / 15.0).abs() < 1e-9);
+}
+
+/// A tiny training config on the 20 Hz pitch scenario.
+fn tiny_train_config(name: &str, run: &str) -> String {
+    let scenario = repo("tests/scenarios/pitch30_2s.toml");
+    write(
+        name,
+        &format!(
+            "[task]\nscenario = {:?}\ninitial_attitude_deg = {{ pitch = [25.0, 35.0] }}\n\n[ppo]\nminibatch_size = 48\nepochs = 1\n\n[run]\n{run}\nenvs = 4\nseed = 1\n",
+            scenario.display().to_string()
+        ),
+    )
+}
+
+#[test]
+fn train_refuses_a_folder_holding_a_run_and_force_moves_it_aside() {
+    let cfg = tiny_train_config("keep.train.toml", "total_steps = 96\nbatch_steps = 96");
+    let out = tmp("keep-run");
+    let _ = std::fs::remove_dir_all(&out);
+    let _ = std::fs::remove_dir_all(out.with_file_name("keep-run.old-1"));
+    let args = ["train", "--config", &cfg, "--out", out.to_str().unwrap()];
+    let o = astrodog(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let metrics = std::fs::read(out.join("metrics.csv")).unwrap();
+    fails_with(&args, "--resume");
+    fails_with(&args, "--force");
+    assert_eq!(
+        std::fs::read(out.join("metrics.csv")).unwrap(),
+        metrics,
+        "untouched"
+    );
+    let o = astrodog(&[&args[..], &["--force"]].concat());
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let aside = out.with_file_name("keep-run.old-1");
+    assert_eq!(
+        std::fs::read(aside.join("metrics.csv")).unwrap(),
+        metrics,
+        "moved, not deleted"
+    );
+    assert!(String::from_utf8_lossy(&o.stderr).contains("keep-run.old-1"));
+}
+
+/// Starts `astrodog train` in the background.
+fn spawn_train(cfg: &str, out: &std::path::Path) -> std::process::Child {
+    let _ = std::fs::remove_dir_all(out);
+    Command::new(env!("CARGO_BIN_EXE_astrodog"))
+        .args(["train", "--config", cfg, "--out", out.to_str().unwrap()])
+        .current_dir(repo(""))
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("binary runs")
+}
+
+/// Waits until the run's metrics.csv has `lines` lines (the header is the first).
+fn wait_for_metrics(child: &mut std::process::Child, out: &std::path::Path, lines: usize) {
+    loop {
+        let n = std::fs::read_to_string(out.join("metrics.csv")).map_or(0, |t| t.lines().count());
+        if n >= lines {
+            return;
+        }
+        assert!(child.try_wait().unwrap().is_none(), "training ended early");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
+fn signal(child: &std::process::Child, sig: &str, times: usize) {
+    let pid = child.id();
+    let cmd = vec![format!("kill -{sig} {pid}"); times].join("; ");
+    assert!(Command::new("sh")
+        .args(["-c", &cmd])
+        .status()
+        .unwrap()
+        .success());
+}
+
+#[test]
+fn sigterm_saves_a_checkpoint_like_ctrl_c() {
+    let cfg = tiny_train_config(
+        "term.train.toml",
+        "total_steps = 960000\nbatch_steps = 96\ncheckpoint_every = 100000",
+    );
+    let out = tmp("term-run");
+    let mut child = spawn_train(&cfg, &out);
+    wait_for_metrics(&mut child, &out, 2);
+    signal(&child, "TERM", 1);
+    let o = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("stopped at"), "{err}");
+    assert!(out.join("checkpoint.safetensors").exists(), "{err}");
+}
+
+#[test]
+fn a_second_ctrl_c_stops_training_at_once() {
+    use std::io::BufRead;
+    let cfg = tiny_train_config(
+        "int.train.toml",
+        "total_steps = 960000\nbatch_steps = 19200\ncheckpoint_every = 100000",
+    );
+    let out = tmp("int-run");
+    let mut child = spawn_train(&cfg, &out);
+    wait_for_metrics(&mut child, &out, 1);
+    signal(&child, "INT", 1);
+    // a second signal sent before the first is handled would merge with it
+    let mut err = std::io::BufReader::new(child.stderr.take().unwrap());
+    let mut seen = String::new();
+    while !seen.contains("stopping after this update") {
+        assert!(err.read_line(&mut seen).unwrap() > 0, "{seen}");
+    }
+    signal(&child, "INT", 1);
+    let status = child.wait().unwrap();
+    std::io::Read::read_to_string(&mut err, &mut seen).unwrap();
+    assert_eq!(status.code(), Some(130), "{seen}");
+    assert!(seen.contains("at once"), "{seen}");
+    assert!(!out.join("checkpoint.safetensors").exists(), "{seen}");
+}
+
+#[test]
+fn a_busy_address_is_reported_once() {
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = taken.local_addr().unwrap().to_string();
+    let args = ["serve", "--addr", &addr];
+    fails_with(&args, "in use");
+    let err = String::from_utf8_lossy(&astrodog(&args).stderr).to_lowercase();
+    assert_eq!(err.matches("in use").count(), 1, "{err}");
+}
+
+#[test]
+fn eval_never_prints_a_negative_zero_time() {
+    let o = astrodog(&[
+        "eval",
+        "--policy",
+        "zero",
+        "--scenario",
+        "tests/scenarios/pitch.toml",
+    ]);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(text.contains("0.00 s on average"), "{text}");
+    assert!(!text.contains("-0.00"), "{text}");
 }

@@ -38,6 +38,7 @@ fn a_few_minutes_of_ppo_clearly_beat_the_zero_policy() {
         steps: None,
         out: out.clone(),
         resume: false,
+        force: false,
     };
     let summary =
         train(&opts, &robot, &AtomicBool::new(false), &mut |_, _| {}).expect("training runs");

@@ -27,6 +27,9 @@ pub enum TrainError {
     /// A checkpoint is missing, damaged or from another config.
     #[error("checkpoint: {0}")]
     Checkpoint(String),
+    /// The output folder holds a run and neither resuming nor replacing it was asked for.
+    #[error("{0}")]
+    RunExists(String),
     /// A policy file is missing, damaged or does not fit.
     #[error("{0}")]
     Policy(String),

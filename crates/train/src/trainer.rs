@@ -30,6 +30,9 @@ pub struct TrainOptions {
     pub out: PathBuf,
     /// Continue from the checkpoint in `out`.
     pub resume: bool,
+    /// Without `resume`, when `out` already holds a run: move it aside to
+    /// `OUT.old-N` (never deleted) instead of refusing.
+    pub force: bool,
 }
 
 /// One update's record, as appended to `metrics.csv`.
@@ -229,6 +232,9 @@ pub fn train(
     if total == 0 {
         return Err(TrainError::Config("--steps must be positive".into()));
     }
+    if !opts.resume {
+        keep_previous_run(&opts.out, opts.force)?;
+    }
     std::fs::create_dir_all(&opts.out)
         .map_err(|e| TrainError::Io(format!("cannot create {}: {e}", opts.out.display())))?;
     let ckpt = checkpoint_path(&opts.out);
@@ -369,6 +375,45 @@ fn save(
     let meta = policy_metadata(robot, loaded, progress.steps, progress.wall_s);
     ppo.export_policy(&policy_path(out), &meta)
         .map_err(|e| TrainError::Ppo(e.to_string()))
+}
+
+/// What of a run a folder holds: its metrics or a checkpoint.
+fn holds_run(out: &Path) -> bool {
+    metrics_path(out).exists() || checkpoint_path(out).exists()
+}
+
+/// Refuses to start afresh in a folder holding a run, or with `force` renames the folder
+/// to the first free `OUT.old-N`, so no run is ever overwritten.
+fn keep_previous_run(out: &Path, force: bool) -> Result<(), TrainError> {
+    if !holds_run(out) {
+        return Ok(());
+    }
+    if !force {
+        return Err(TrainError::RunExists(format!(
+            "{} already holds a run (metrics.csv or a checkpoint): pass --resume to continue it, or --force to move it aside and start afresh",
+            out.display()
+        )));
+    }
+    let name = out
+        .file_name()
+        .map_or("run".into(), |n| n.to_string_lossy().into_owned());
+    let aside = (1..)
+        .map(|n| out.with_file_name(format!("{name}.old-{n}")))
+        .find(|p| !p.exists())
+        .expect("some N is free");
+    std::fs::rename(out, &aside).map_err(|e| {
+        TrainError::Io(format!(
+            "cannot move {} aside to {}: {e}",
+            out.display(),
+            aside.display()
+        ))
+    })?;
+    eprintln!(
+        "moved the previous run {} aside to {}",
+        out.display(),
+        aside.display()
+    );
+    Ok(())
 }
 
 /// Drops metrics rows past the checkpoint's update, so a resumed run appends exactly.

@@ -43,6 +43,7 @@ fn run(
         steps,
         out: out.to_path_buf(),
         resume,
+        force: false,
     };
     train(&opts, &Robot::a1(), &AtomicBool::new(false), &mut |_, _| {})
 }
@@ -194,4 +195,88 @@ fn a_decimated_policy_trains_in_control_steps_and_holds_its_targets() {
     let changes: Vec<usize> = (1..t.len()).filter(|&i| t[i] != t[i - 1]).collect();
     assert!(!changes.is_empty(), "the policy moves the joints");
     assert!(changes.iter().all(|i| i % 4 == 0), "{changes:?}");
+}
+
+#[test]
+fn a_folder_holding_a_run_is_refused_unless_resumed_or_moved_aside() {
+    let dir = tmp("keep");
+    let cfg = tiny_config(&dir, "");
+    let out = dir.join("run");
+    run(&cfg, &out, Some(96), false).unwrap();
+    let metrics = std::fs::read(out.join("metrics.csv")).unwrap();
+    let checkpoint = std::fs::read(out.join("checkpoint.safetensors")).unwrap();
+    let err = run(&cfg, &out, Some(96), false).unwrap_err().to_string();
+    assert!(
+        err.contains("--resume") && err.contains("--force") && !err.contains('\n'),
+        "{err}"
+    );
+    assert_eq!(
+        std::fs::read(out.join("metrics.csv")).unwrap(),
+        metrics,
+        "untouched"
+    );
+    let opts = TrainOptions {
+        config: cfg.clone(),
+        steps: Some(96),
+        out: out.clone(),
+        resume: false,
+        force: true,
+    };
+    train(&opts, &Robot::a1(), &AtomicBool::new(false), &mut |_, _| {}).unwrap();
+    let aside = dir.join("run.old-1");
+    assert_eq!(std::fs::read(aside.join("metrics.csv")).unwrap(), metrics);
+    assert_eq!(
+        std::fs::read(aside.join("checkpoint.safetensors")).unwrap(),
+        checkpoint
+    );
+    assert_eq!(read_metrics(&out).len(), 1, "a fresh run beside it");
+    train(&opts, &Robot::a1(), &AtomicBool::new(false), &mut |_, _| {}).unwrap();
+    assert!(
+        dir.join("run.old-2").join("metrics.csv").exists(),
+        "the next free name"
+    );
+}
+
+/// A shipped scenario with `planar` switched.
+fn switched(scenario: &str, dir: &Path) -> astrodog_sim::Scenario {
+    let text = std::fs::read_to_string(repo(scenario)).unwrap();
+    let text = if text.contains("planar = true") {
+        text.replace("planar = true", "planar = false")
+    } else {
+        text.replace("planar = false", "planar = true")
+    };
+    let p = dir.join("switched.toml");
+    std::fs::write(&p, text).unwrap();
+    astrodog_sim::Scenario::from_file(&p).unwrap()
+}
+
+#[test]
+fn planar_and_free_floating_policies_refuse_each_others_scenarios() {
+    let dir = tmp("planar");
+    let robot = Robot::a1();
+    for (policy, scenario, kind) in [
+        (
+            "policies/airbearing.safetensors",
+            "tests/scenarios/airbearing.toml",
+            "free-floating",
+        ),
+        (
+            "policies/pitch.safetensors",
+            "tests/scenarios/pitch.toml",
+            "planar",
+        ),
+    ] {
+        let own = astrodog_sim::Scenario::from_file(repo(scenario)).unwrap();
+        assert!(
+            PolicyController::load(&repo(policy), &robot, &own).is_ok(),
+            "{policy}"
+        );
+        let other = switched(scenario, &dir);
+        assert_eq!(other.control_hz, own.control_hz, "same rate");
+        let err = PolicyController::load(&repo(policy), &robot, &other)
+            .err()
+            .unwrap_or_else(|| panic!("{policy} ran on a {kind} scenario"))
+            .to_string();
+        assert!(err.contains(&format!("is {kind}")), "{err}");
+    }
 }
