@@ -127,8 +127,17 @@ fn check(text: &str) -> Result<(), TestCaseError> {
     Ok(())
 }
 
+/// `n` cases a property, no regression files (the failing input is printed instead).
+fn cases(n: u32) -> ProptestConfig {
+    ProptestConfig {
+        cases: n,
+        failure_persistence: None,
+        ..ProptestConfig::default()
+    }
+}
+
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(512))]
+    #![proptest_config(cases(512))]
 
     #[test]
     fn random_text_never_panics_the_parser(text in ".{0,200}") {

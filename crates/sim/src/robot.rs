@@ -190,7 +190,11 @@ impl Robot {
     pub fn from_str(text: &str) -> Result<Self> {
         let urdf = urdf_rs::read_from_string(text)
             .map_err(|e| SimError::UrdfParse(crate::error::one_line(&e.to_string())))?;
-        Self::from_urdf(urdf)
+        // link and joint names are quoted as written: keep a name with a newline on one line
+        Self::from_urdf(urdf).map_err(|e| match e {
+            SimError::UrdfShape(m) => SimError::UrdfShape(crate::error::one_line(&m)),
+            other => other,
+        })
     }
 
     fn from_urdf(urdf: urdf_rs::Robot) -> Result<Self> {
