@@ -49,13 +49,13 @@ impl PolicyController {
         if let Some(planar) = c.planar.filter(|p| *p != scenario.planar) {
             let kind = |p: bool| {
                 if p {
-                    "a planar (air-bearing)"
+                    "planar (air-bearing)"
                 } else {
-                    "a free-floating"
+                    "free-floating"
                 }
             };
             return Err(TrainError::Policy(format!(
-                "policy {shown}: trained on {} scenario, {} is {}",
+                "policy {shown}: trained on a {} scenario, and scenario {} is {}",
                 kind(planar),
                 scenario.name,
                 kind(!planar)
