@@ -6,7 +6,8 @@
 //! (default 1000), from the repository root. Without ADDR the server runs in this
 //! process with the default limits; with ADDR it measures a running `astrodog serve`,
 //! for instance one started under a low descriptor limit:
-//! `(ulimit -n 256; astrodog serve --addr 127.0.0.1:8090)`.
+//! `(ulimit -n 256; astrodog serve --addr 127.0.0.1:8090)`, or this example's own server
+//! alone, `idle_sockets --serve 127.0.0.1:8090`.
 
 use std::net::SocketAddr;
 use std::time::{Duration, Instant};
@@ -34,6 +35,15 @@ async fn get(addr: SocketAddr, path: &str, limit: Duration) -> Option<(u16, Stri
 #[tokio::main]
 async fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
+    if args.first().map(String::as_str) == Some("--serve") {
+        let addr = args.get(1).expect("--serve ADDR").parse().expect("ADDR");
+        let server = Server::bind(ServerConfig::in_repo(".", addr))
+            .await
+            .expect("server (run from the repository root)");
+        println!("serving on {}", server.local_addr());
+        server.run(std::future::pending()).await.expect("serves");
+        return;
+    }
     let n: usize = args.first().map_or(1000, |a| a.parse().expect("N"));
     let addr: SocketAddr = match args.get(1) {
         Some(a) => a.parse().expect("ADDR"),
