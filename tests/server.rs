@@ -129,11 +129,17 @@ fn serve_lists_trained_policy_files_and_says_which_cannot_load() {
     let dir = std::env::temp_dir().join(format!("astrodog-serve-policies-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     std::fs::write(dir.join("broken.safetensors"), b"not a policy").unwrap();
-    // a well-formed safetensors file with no tensors: listed, refused at start
+    // a well-formed safetensors file with no tensors: listed, refused with its reason
+    // (the listing loads each policy and checks it against the robot)
     let header = br#"{"__metadata__":{}}"#;
     let mut st = (header.len() as u64).to_le_bytes().to_vec();
     st.extend_from_slice(header);
     std::fs::write(dir.join("empty.safetensors"), st).unwrap();
+    std::fs::copy(
+        common::repo("policies/pitch.safetensors"),
+        dir.join("pitch.safetensors"),
+    )
+    .unwrap();
     let mut child = serve(&["--addr", "127.0.0.1:0", "--policies", dir.to_str().unwrap()]);
     let url = printed_url(&mut child);
     let host_port = url
@@ -160,6 +166,15 @@ fn serve_lists_trained_policy_files_and_says_which_cannot_load() {
         broken["reason"].as_str().unwrap().contains("safetensors"),
         "{broken}"
     );
-    assert_eq!(find("policy/empty")["available"], true);
+    let empty = find("policy/empty");
+    assert_eq!(empty["available"], false);
+    assert!(
+        empty["reason"]
+            .as_str()
+            .unwrap()
+            .contains("empty.safetensors"),
+        "{empty}"
+    );
+    assert_eq!(find("policy/pitch")["available"], true, "{list}");
     assert_eq!(find("zero")["available"], true);
 }
