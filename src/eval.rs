@@ -234,7 +234,9 @@ fn aggregate(episodes: &[(&Scenario, &EpisodeSummary)]) -> Aggregate {
         landing_ready_rate: ready / n,
         mean_final_error_deg: mean_err,
         largest_corrected_deg: won.iter().map(|w| w.0).fold(0.0, f64::max),
-        mean_time_to_tolerance_s: won.iter().map(|w| w.1).sum::<f64>() / won.len().max(1) as f64,
+        // a float sum starts at -0.0: fold from +0.0 so that none reads "-0.00 s"
+        mean_time_to_tolerance_s: won.iter().map(|w| w.1).fold(0.0, |a, b| a + b)
+            / won.len().max(1) as f64,
         worst_time_to_tolerance_s: won.iter().map(|w| w.1).fold(0.0, f64::max),
         // an episode whose start is its target turns no axis: nothing is cross-axis there
         max_cross_axis_error_deg: episodes

@@ -26,9 +26,14 @@ pub struct TrainArgs {
     /// Continue exactly from the checkpoint in the output directory.
     #[arg(long)]
     resume: bool,
+    /// When the output directory already holds a run, move it aside to DIR.old-N (it is
+    /// never deleted) and start afresh.
+    #[arg(long, conflicts_with = "resume")]
+    force: bool,
 }
 
-/// Runs `train`, with a progress bar, and saves a checkpoint on Ctrl-C.
+/// Runs `train`, with a progress bar, and saves a checkpoint on Ctrl-C or SIGTERM (what a
+/// cluster scheduler sends); a second Ctrl-C exits at once.
 pub fn train_cmd(args: TrainArgs, robot: Robot) -> Result<()> {
     // refuse a bad config before any work starts
     let loaded = TrainConfig::load(&args.config)?;
@@ -44,8 +49,11 @@ pub fn train_cmd(args: TrainArgs, robot: Robot) -> Result<()> {
     {
         let stop = stop.clone();
         ctrlc::set_handler(move || {
-            eprintln!("\nstopping after this update; a checkpoint will be saved");
-            stop.store(true, Ordering::SeqCst);
+            if stop.swap(true, Ordering::SeqCst) {
+                eprintln!("\nstopped at once, without a checkpoint");
+                std::process::exit(130);
+            }
+            eprintln!("\nstopping after this update; a checkpoint will be saved (Ctrl-C again to stop at once)");
         })
         .context("cannot install the Ctrl-C handler")?;
     }
@@ -59,6 +67,7 @@ pub fn train_cmd(args: TrainArgs, robot: Robot) -> Result<()> {
         steps: Some(total),
         out: out.clone(),
         resume: args.resume,
+        force: args.force,
     };
     let summary = train(&opts, &robot, &stop, &mut |rec, _| {
         bar.set_position(rec.steps.min(total));
