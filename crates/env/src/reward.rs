@@ -43,6 +43,12 @@ pub struct RewardConfig {
     /// positive weight asks for the legs under the body, ready to land.
     #[serde(default)]
     pub stance: f64,
+    /// With a positive value (deg), the landing-ready terms above act in full only near
+    /// the goal: each is multiplied by `exp(-(|e| / gate)^2)`, `|e|` the attitude error,
+    /// so the maneuver is free to move the legs and the landing asks for stillness. 0
+    /// (the default): no gate.
+    #[serde(default)]
+    pub landing_gate_deg: f64,
 }
 
 impl Default for RewardConfig {
@@ -56,6 +62,7 @@ impl Default for RewardConfig {
             action_rate: 0.0,
             power: 0.0,
             stance: 0.0,
+            landing_gate_deg: 0.0,
         }
     }
 }
@@ -74,12 +81,15 @@ impl RewardConfig {
             self.action_rate,
             self.power,
             self.stance,
+            self.landing_gate_deg,
         ];
-        if all.iter().all(|w| w.is_finite()) {
-            Ok(())
-        } else {
-            Err("reward: every weight must be finite".into())
+        if !all.iter().all(|w| w.is_finite()) {
+            return Err("reward: every weight must be finite".into());
         }
+        if self.landing_gate_deg < 0.0 {
+            return Err("reward: landing_gate_deg must be at least 0".into());
+        }
+        Ok(())
     }
 }
 
@@ -217,7 +227,13 @@ impl RewardState {
         };
         let action_rate = c.action_rate * action_change;
         let stance = c.stance * feet_under as f64 / 4.0;
-        let landing = joint_speed + power + action_rate + stance;
+        let gate = if c.landing_gate_deg > 0.0 {
+            let x = e.norm() / c.landing_gate_deg.to_radians();
+            (-x * x).exp()
+        } else {
+            1.0
+        };
+        let landing = (joint_speed + power + action_rate + stance) * gate;
         RewardTerms {
             attitude: attitude_terms,
             self_collision,
@@ -467,5 +483,25 @@ mod tests {
             on.compute(&still).landing > t.landing,
             "still legs under the body pay more"
         );
+        // gated, the landing terms fade with the attitude error
+        let gated = RewardConfig {
+            joint_speed: -0.01,
+            landing_gate_deg: 20.0,
+            ..RewardConfig::default()
+        };
+        let mut g = RewardState::new(gated, Goal::from_euler([0.0; 3], false));
+        let at_goal = g.compute(&input).landing;
+        assert!(
+            (at_goal + 0.09).abs() < 1e-12,
+            "full strength at the goal: {at_goal}"
+        );
+        let tilted = attitude::from_euler([0.0, 20f64.to_radians(), 0.0]);
+        let off = g
+            .compute(&RewardInput {
+                attitude: &tilted,
+                ..input
+            })
+            .landing;
+        assert!((off - at_goal * (-1.0f64).exp()).abs() < 1e-9, "{off}");
     }
 }
