@@ -195,3 +195,36 @@ test('by default the page flies the shipped pitch policy from 140 deg to level',
   mkdirSync(shotDir, { recursive: true });
   await page.screenshot({ path: path.join(shotDir, 'serve-pitch-policy.png') });
 });
+
+test('the perturbation controls reach the episode, and the HUD shows work and the landing verdict', async () => {
+  await page.goto(`${url}?scenario=pitch&policy=policy/pitch&speed=10`);
+  await waitFor((s) => s.connected && s.ended, 'the first episode', 60000);
+  const set = async (id, value) => {
+    await page.$eval(`#${id}`, (el, v) => {
+      el.value = String(v);
+      el.dispatchEvent(new Event('input'));
+    }, value);
+  };
+  await set('p-tumble', 10);
+  await set('p-latency', 20);
+  await set('p-noise', 2);
+  await set('p-mass', 20);
+  assert.equal(await page.locator('#p-latency-out').textContent(), '20 ms');
+  await page.click('#run');
+  const s = await waitFor((s) => s.ended && s.perturb && s.mode === 'done', 'the perturbed episode', 60000);
+  // 20 ms at 240 Hz rounds up to five whole control steps
+  assert.ok(Math.abs(s.perturb.latency_s - 5 / 240) < 1e-12, JSON.stringify(s.perturb));
+  assert.equal(s.perturb.attitude_noise_deg, 2);
+  assert.ok(Math.abs(s.perturb.mass_scale - 1.2) < 1e-12 && Math.abs(s.perturb.inertia_scale - 1.2) < 1e-12);
+  assert.deepEqual(s.bodyRate, [10, 10, 10]);
+  // the HUD's work and verdict at the end are the summary's; the running sum is close
+  assert.ok(s.workJ > 100, `the legs did work: ${s.workJ}`);
+  assert.ok(s.summary.work_j > 100);
+  const want = `${s.summary.work_j.toFixed(0)} J`;
+  await page.waitForFunction((w) => document.getElementById('hud-work').textContent === w, want, { timeout: 10000 });
+  assert.equal(typeof s.summary.landing_ready, 'boolean');
+  const verdict = s.summary.landing_ready ? 'ready' : 'no (';
+  await page.waitForFunction((v) => document.getElementById('hud-landing').textContent.startsWith(v), verdict, { timeout: 10000 });
+  await page.screenshot({ path: path.join(shotDir, 'serve-perturbed.png') });
+  assert.deepEqual(pageErrors, [], 'no errors on the page');
+});

@@ -88,8 +88,34 @@ function run() {
     initial_attitude_deg: attitudeFromSliders('init'),
     target_attitude_deg: attitudeFromSliders('target'),
     speed: app.speed,
+    perturb: perturbFromControls(),
   });
 }
+
+// ---------- perturbation controls ----------
+const PERTURB = [
+  ['p-tumble', 'tumble_dps', (v) => `${v} °/s`],
+  ['p-latency', 'latency_ms', (v) => `${v} ms`],
+  ['p-noise', 'attitude_noise_deg', (v) => `${v} °`],
+  ['p-mass', 'mass_error_pct', (v) => `${v > 0 ? '+' : ''}${v} %`],
+];
+
+function perturbFromControls() {
+  const p = { seed: Math.max(0, Math.floor(Number($('p-seed').value) || 0)) };
+  for (const [id, key] of PERTURB) p[key] = Number($(id).value);
+  return p;
+}
+
+function showPerturb() {
+  for (const [id, , fmt] of PERTURB) $(`${id}-out`).textContent = fmt(Number($(id).value));
+}
+
+function resetPerturb() {
+  for (const [id] of PERTURB) $(id).value = 0;
+  $('p-seed').value = 0;
+  showPerturb();
+}
+
 
 function togglePlay() {
   if (app.mode === 'replay') {
@@ -165,6 +191,11 @@ function onFrame(msg) {
   f.seq = msg.seq;
   if (msg.seq > 0) ep.rewardSum += f.reward.total;
   f.reward_sum = ep.rewardSum;
+  // the drive's work so far, sum |tau qd| dt, as eval reports it
+  const prev = ep.frames[ep.frames.length - 1];
+  let power = 0;
+  for (let k = 0; k < f.tau.length; k++) power += Math.abs(f.tau[k] * f.qd[k]);
+  f.work_j = prev && msg.seq > 0 ? prev.work_j + power / ep.info.control_hz : 0;
   ep.frames.push(f);
   app.framesReceived += 1;
   app.rate.frames.push(performance.now());
@@ -269,6 +300,28 @@ function updateHud() {
     const coll = $('hud-coll');
     coll.textContent = pairs.length ? pairs.map((p) => p.join(' ↔ ')).join(', ') : 'none';
     coll.className = pairs.length ? 'hit' : '';
+    const atLast = ep.ended && ep.summary && f.seq === ep.frames.length - 1;
+    // frames a slow viewer lost are missing from the running sum: the end shows the summary's
+    $('hud-work').textContent = `${(atLast ? ep.summary.work_j : f.work_j).toFixed(0)} J`;
+    const speed = Math.sqrt(f.qd.reduce((s, v) => s + v * v, 0) / f.qd.length);
+    $('hud-speed').textContent = `${speed.toFixed(2)} rad/s`;
+    const verdict = $('hud-landing');
+    const s = ep.summary;
+    const atEnd = ep.ended && f.seq === ep.frames.length - 1;
+    if (atEnd && s && s.landing_ready != null) {
+      verdict.textContent = s.landing_ready
+        ? 'ready'
+        : `no (${[
+          s.final_error_deg.some((e) => Math.abs(e) > ep.info.scenario.success.tolerance_deg) ? 'attitude' : null,
+          s.joint_speed_rms_end > 0.5 ? `legs ${s.joint_speed_rms_end.toFixed(1)} rad/s` : null,
+          s.self_collision_steps_end > 0 ? 'legs touching' : null,
+          s.feet_under_trunk_end < 4 ? `${s.feet_under_trunk_end}/4 feet under` : null,
+        ].filter(Boolean).join(', ')})`;
+      verdict.className = s.landing_ready ? 'ok' : 'hit';
+    } else {
+      verdict.textContent = ep.ended ? '–' : 'in flight';
+      verdict.className = '';
+    }
   }
   const now = performance.now();
   for (const a of [app.rate.frames, app.rate.renders]) while (a.length && now - a[0] > 1000) a.shift();
@@ -456,6 +509,16 @@ async function main() {
       el.onchange = run;
     }
   }
+  for (const [id] of PERTURB) {
+    $(id).oninput = showPerturb;
+    $(id).onchange = run;
+  }
+  $('p-seed').onchange = run;
+  $('reset-perturb').onclick = () => {
+    resetPerturb();
+    run();
+  };
+  showPerturb();
   window.addEventListener('keydown', (e) => {
     if (e.target.tagName === 'SELECT' || e.target.tagName === 'INPUT') return;
     if (e.code === 'Space') {
@@ -492,6 +555,11 @@ window.astrodog = {
       errors: app.errors.slice(),
       shownCollisions: app.latest ? (app.latest.self_collisions || []).flat() : [],
       highlighted: app.view && app.view.highlighted ? [...app.view.highlighted] : [],
+      workJ: app.latest ? app.latest.work_j : null,
+      landing: $('hud-landing').textContent,
+      perturb: app.episode ? app.episode.info.scenario.perturb || null : null,
+      bodyRate: app.episode ? app.episode.info.scenario.initial.body_rate_dps : null,
+      summary: app.episode ? app.episode.summary : null,
     };
   },
   /** Indices of recorded frames with a self-collision. */

@@ -223,8 +223,7 @@ pub fn spawn(
                     Ok(c) => c,
                     Err(e) => return report(ErrorCode::PolicyUnavailable, e),
                 };
-            let cfg = plan.scenario.sim_config(None);
-            let sim = match Sim::new((*robot).clone(), cfg, &plan.init) {
+            let sim = match plan.scenario.build_sim(&robot, None) {
                 Ok(s) => s,
                 Err(e) => return report(ErrorCode::SimFailed, e.to_string()),
             };

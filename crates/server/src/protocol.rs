@@ -69,6 +69,26 @@ pub struct StartRequest {
     /// Start paused at the first frame.
     #[serde(default)]
     pub paused: bool,
+    /// A real takeoff's perturbations instead of the scenario's (the page's controls).
+    #[serde(default)]
+    pub perturb: Option<PagePerturb>,
+}
+
+/// The perturbation controls of the page: each becomes the scenario's `[initial]
+/// body_rate_dps` or a `[perturb]` value; every one is checked as a scenario's is.
+#[derive(Clone, Debug, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PagePerturb {
+    /// Takeoff tumble (deg/s) about each body axis.
+    pub tumble_dps: f64,
+    /// Latency (ms), rounded up to whole control steps.
+    pub latency_ms: f64,
+    /// Attitude noise (deg rms per axis).
+    pub attitude_noise_deg: f64,
+    /// Mass and inertia error (%): every link's mass and inertia times `1 + pct / 100`.
+    pub mass_error_pct: f64,
+    /// Seed of the noise stream.
+    pub seed: u64,
 }
 
 /// Parses a viewer's message, telling malformed JSON apart from unknown messages.

@@ -117,6 +117,9 @@ impl Session {
         if let Some(a) = req.target_attitude_deg {
             sc.target.attitude_deg = a;
         }
+        if let Some(p) = &req.perturb {
+            apply_perturb(&mut sc, p)?;
+        }
         let sc = revalidate(sc)?;
         let init = sc
             .initial_state(&self.app.robot)
@@ -417,5 +420,119 @@ pub async fn run(socket: WebSocket, app: Arc<AppState>) {
         // let a queued close frame go out, then drop the connection
         let _ = tokio::time::timeout(Duration::from_secs(1), &mut writer).await;
         writer.abort();
+    }
+}
+
+/// The page's perturbation controls as the scenario's values; the scenario's own
+/// validation then checks them like any scenario file's.
+fn apply_perturb(
+    sc: &mut astrodog_sim::Scenario,
+    p: &crate::protocol::PagePerturb,
+) -> Result<(), ClientError> {
+    let bad = |m: String| Err(ClientError::new(ErrorCode::OutOfRange, m));
+    let finite = [
+        p.tumble_dps,
+        p.latency_ms,
+        p.attitude_noise_deg,
+        p.mass_error_pct,
+    ];
+    if finite.iter().any(|v| !v.is_finite()) {
+        return bad("perturb: every value must be finite".into());
+    }
+    if !(0.0..=90.0).contains(&p.tumble_dps) {
+        return bad(format!(
+            "perturb.tumble_dps = {} must be in [0, 90]",
+            p.tumble_dps
+        ));
+    }
+    if !(0.0..=500.0).contains(&p.latency_ms) {
+        return bad(format!(
+            "perturb.latency_ms = {} must be in [0, 500]",
+            p.latency_ms
+        ));
+    }
+    if !(-50.0..=50.0).contains(&p.mass_error_pct) {
+        return bad(format!(
+            "perturb.mass_error_pct = {} must be in [-50, 50]",
+            p.mass_error_pct
+        ));
+    }
+    if sc.planar {
+        sc.initial.body_rate_dps = [0.0, p.tumble_dps, 0.0];
+    } else {
+        sc.initial.body_rate_dps = [p.tumble_dps; 3];
+    }
+    let hz = sc.control_hz;
+    let steps = (p.latency_ms / 1000.0 * hz - 1e-9).ceil().max(0.0);
+    sc.perturb.latency_s = steps / hz;
+    sc.perturb.attitude_noise_deg = p.attitude_noise_deg;
+    sc.perturb.mass_scale = 1.0 + p.mass_error_pct / 100.0;
+    sc.perturb.inertia_scale = 1.0 + p.mass_error_pct / 100.0;
+    sc.perturb.seed = p.seed;
+    Ok(())
+}
+
+#[cfg(test)]
+mod perturb_tests {
+    use super::*;
+    use crate::protocol::PagePerturb;
+
+    fn pitch() -> astrodog_sim::Scenario {
+        astrodog_sim::Scenario::from_toml(
+            "name = \"p\"\nduration_s = 1.0\n[initial]\nattitude_deg = [0.0, 40.0, 0.0]\n",
+            "test",
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn the_page_controls_become_the_scenarios_tumble_and_perturbation() {
+        let mut sc = pitch();
+        let p = PagePerturb {
+            tumble_dps: 10.0,
+            latency_ms: 20.0,
+            attitude_noise_deg: 2.0,
+            mass_error_pct: -20.0,
+            seed: 9,
+        };
+        apply_perturb(&mut sc, &p).unwrap();
+        assert_eq!(sc.initial.body_rate_dps, [10.0; 3]);
+        // 20 ms at 240 Hz is 4.8 steps: rounded up to five whole steps
+        assert!((sc.perturb.latency_s - 5.0 / 240.0).abs() < 1e-15);
+        assert!((sc.perturb.mass_scale - 0.8).abs() < 1e-15);
+        assert!((sc.perturb.inertia_scale - 0.8).abs() < 1e-15);
+        assert_eq!((sc.perturb.attitude_noise_deg, sc.perturb.seed), (2.0, 9));
+        let sc = revalidate(sc).expect("a valid scenario");
+        assert!(sc.perturb.validate(sc.control_hz).is_ok());
+        for bad in [
+            PagePerturb {
+                tumble_dps: -1.0,
+                ..Default::default()
+            },
+            PagePerturb {
+                latency_ms: f64::NAN,
+                ..Default::default()
+            },
+            PagePerturb {
+                mass_error_pct: 80.0,
+                ..Default::default()
+            },
+        ] {
+            let e = apply_perturb(&mut pitch(), &bad).unwrap_err();
+            assert_eq!(e.code, ErrorCode::OutOfRange);
+        }
+        let mut sc = pitch();
+        apply_perturb(
+            &mut sc,
+            &PagePerturb {
+                attitude_noise_deg: 200.0,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        assert!(
+            revalidate(sc).is_err(),
+            "the scenario's own check refuses 200 deg of noise"
+        );
     }
 }
