@@ -59,7 +59,7 @@ pub struct EvalArgs {
 /// Collects one episode's per-axis attitude error against time for the plot.
 struct ErrorTrace {
     goal: astrodog_sim::attitude::Goal,
-    axes: [Vec<(f64, f64)>; 3],
+    axes: ErrorCurves,
 }
 
 impl astrodog_env::FrameSink for ErrorTrace {
@@ -156,6 +156,9 @@ fn load_set(path: &Path, limit: Option<usize>) -> Result<Vec<Scenario>> {
     Ok(scenarios)
 }
 
+/// Per-axis attitude error against time, `(t s, error deg)`, for the plot.
+type ErrorCurves = [Vec<(f64, f64)>; 3];
+
 /// One episode: the controller and the simulator built the one way every command
 /// builds them, run by the one runner.
 fn run_one(
@@ -164,7 +167,7 @@ fn run_one(
     spec: &ControllerSpec,
     fidelity: Option<Fidelity>,
     trace: bool,
-) -> Result<(EpisodeSummary, Option<[Vec<(f64, f64)>; 3]>)> {
+) -> Result<(EpisodeSummary, Option<ErrorCurves>)> {
     let mut controller = build_controller(spec, robot, sc)?;
     let sim = sc.build_sim(robot, fidelity)?;
     let mut episode = Episode::new(sim, sc.clone());
@@ -383,27 +386,6 @@ pub fn eval_cmd(args: EvalArgs, robot: Robot) -> Result<()> {
     Ok(())
 }
 
-/// The realistic level of a real A1 takeoff (README, "Robustness"): tumble up to
-/// 10 deg/s per axis, latency up to 20 ms, attitude noise 2 deg rms plus a bias up to
-/// 2 deg per axis, joint noise 0.005 rad and 0.05 rad/s, mass and inertia +-20 %, PD
-/// gains +-20 %, payload up to 1 kg.
-pub fn realistic_ranges() -> PerturbRanges {
-    PerturbRanges {
-        // five control steps at 240 Hz, the first whole number of steps past 20 ms
-        latency_s: [0.0, 0.021],
-        attitude_noise_deg: [2.0, 2.0],
-        attitude_bias_deg: 2.0,
-        joint_noise_rad: [0.005, 0.005],
-        joint_speed_noise_radps: [0.05, 0.05],
-        kp_scale: [0.8, 1.2],
-        kd_scale: [0.8, 1.2],
-        mass_scale: [0.8, 1.2],
-        inertia_scale: [0.8, 1.2],
-        payload_kg: [0.0, 1.0],
-        ..PerturbRanges::default()
-    }
-}
-
 /// The tumble of the realistic level (deg/s per axis).
 pub const REALISTIC_TUMBLE_DPS: f64 = 10.0;
 
@@ -491,7 +473,7 @@ fn at_level(sc: &Scenario, family: usize, level: f64, i: usize, seed: u64) -> Sc
         }
         _ => {
             if level > 0.0 {
-                s.perturb = realistic_ranges().draw(&mut rng, hz);
+                s.perturb = PerturbRanges::realistic().draw(&mut rng, hz);
                 s.initial.body_rate_dps = sym(&mut rng, REALISTIC_TUMBLE_DPS);
             }
         }

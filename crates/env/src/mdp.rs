@@ -226,6 +226,27 @@ impl Default for PerturbRanges {
 }
 
 impl PerturbRanges {
+    /// The realistic level of a real A1 takeoff (README, "Real takeoffs"), less the
+    /// tumble: latency up to five control steps at 240 Hz (20.8 ms, the first whole
+    /// number of steps past 20 ms), attitude noise 2 deg rms plus a bias up to 2 deg
+    /// per axis, joint noise 0.005 rad and 0.05 rad/s, mass, inertia and PD gains
+    /// within +-20 %, payload up to 1 kg.
+    pub fn realistic() -> Self {
+        Self {
+            latency_s: [0.0, 0.021],
+            attitude_noise_deg: [2.0, 2.0],
+            attitude_bias_deg: 2.0,
+            joint_noise_rad: [0.005, 0.005],
+            joint_speed_noise_radps: [0.05, 0.05],
+            kp_scale: [0.8, 1.2],
+            kd_scale: [0.8, 1.2],
+            mass_scale: [0.8, 1.2],
+            inertia_scale: [0.8, 1.2],
+            payload_kg: [0.0, 1.0],
+            ..Self::default()
+        }
+    }
+
     /// Checks the ranges: ordered, and both ends valid as a scenario's value.
     pub fn validate(&self, control_hz: f64) -> Result<(), String> {
         let ranges = [
@@ -835,19 +856,7 @@ mod tests {
         let (sc, mut task) = short_task(4);
         task.initial_attitude_uniform = true;
         task.max_body_rate_dps = 10.0;
-        task.perturb = PerturbRanges {
-            latency_s: [0.0, 0.021],
-            attitude_noise_deg: [2.0, 2.0],
-            attitude_bias_deg: 2.0,
-            joint_noise_rad: [0.005, 0.005],
-            joint_speed_noise_radps: [0.05, 0.05],
-            kp_scale: [0.8, 1.2],
-            kd_scale: [0.8, 1.2],
-            mass_scale: [0.8, 1.2],
-            inertia_scale: [0.8, 1.2],
-            payload_kg: [0.0, 1.0],
-            ..Default::default()
-        };
+        task.perturb = PerturbRanges::realistic();
         task.perturb.validate(240.0).unwrap();
         let rc = RewardConfig::default();
         let rng = || rand_chacha::ChaCha8Rng::seed_from_u64(11);

@@ -156,18 +156,22 @@ impl RewardState {
     /// The attitude terms of a state that no step earned (an episode's first frame),
     /// with nothing remembered.
     pub fn peek(&self, attitude: &UnitQuaternion<f64>) -> RewardTerms {
-        let e = self.goal.error(attitude);
-        let w = self.cfg.attitude_weights;
-        let a = [
-            w[0] * (-e.x * e.x).exp(),
-            w[1] * (-e.y * e.y).exp(),
-            w[2] * (-e.z * e.z).exp(),
-        ];
+        let a = self.attitude_terms(&self.goal.error(attitude));
         RewardTerms {
             attitude: a,
             total: a.iter().sum(),
             ..RewardTerms::default()
         }
+    }
+
+    /// R1: `w_i exp(-e_i^2)` per axis for an error `e` (rad).
+    fn attitude_terms(&self, e: &Vector3<f64>) -> [f64; 3] {
+        let w = self.cfg.attitude_weights;
+        [
+            w[0] * (-e.x * e.x).exp(),
+            w[1] * (-e.y * e.y).exp(),
+            w[2] * (-e.z * e.z).exp(),
+        ]
     }
 
     /// The reward of one control step.
@@ -181,12 +185,7 @@ impl RewardState {
             action_change,
         } = *input;
         let e = self.goal.error(attitude);
-        let w = self.cfg.attitude_weights;
-        let attitude_terms = [
-            w[0] * (-e.x * e.x).exp(),
-            w[1] * (-e.y * e.y).exp(),
-            w[2] * (-e.z * e.z).exp(),
-        ];
+        let attitude_terms = self.attitude_terms(&e);
         let self_collision = if any_contact {
             self.cfg.self_collision
         } else {
