@@ -5,7 +5,7 @@
 # packages of web/ and tests/browser/ from their lock files).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cargo test --workspace
+cargo test --workspace --features astrodog/record
 
 # the browser test drives the debug binary that cargo test has just built
 bin="$(pwd)/${CARGO_TARGET_DIR:-target}/debug/astrodog"

@@ -33,8 +33,8 @@ pub struct RecordArgs {
 #[cfg(not(feature = "record"))]
 pub fn run(_args: RecordArgs) -> Result<()> {
     anyhow::bail!(
-        "this astrodog was built without the `record` feature (Rerun): build it with the \
-         default features"
+        "this astrodog was built without the `record` feature (Rerun): build it with \
+         `--features record`, e.g. `cargo run --release --features record -- record ...`"
     )
 }
 
