@@ -256,12 +256,12 @@ fn aggregate(episodes: &[(&Scenario, &EpisodeSummary)]) -> Aggregate {
 }
 
 /// A printed time that is never "-0.00".
-fn secs(t: f64) -> String {
-    let s = format!("{t:.2}");
-    if s == "-0.00" {
-        "0.00".into()
-    } else {
-        s
+/// `x` with `prec` decimals, never a negative zero such as `-0.00`.
+fn num(x: f64, prec: usize) -> String {
+    let s = format!("{x:.prec$}");
+    match s.strip_prefix('-') {
+        Some(rest) if rest.chars().all(|c| c == '0' || c == '.') => rest.to_string(),
+        _ => s,
     }
 }
 
@@ -350,11 +350,11 @@ pub fn eval_cmd(args: EvalArgs, robot: Robot) -> Result<()> {
     for e in &report.episodes {
         let s = &e.summary;
         println!(
-            "{:<28} final roll {:>7.2} pitch {:>7.2} yaw {:>7.2} deg  work {:>6.0} J  end {:>4.2} rad/s  {}{}",
+            "{:<28} final roll {:>7} pitch {:>7} yaw {:>7} deg  work {:>6.0} J  end {:>4.2} rad/s  {}{}",
             e.scenario,
-            s.final_error_deg[0],
-            s.final_error_deg[1],
-            s.final_error_deg[2],
+            num(s.final_error_deg[0], 2),
+            num(s.final_error_deg[1], 2),
+            num(s.final_error_deg[2], 2),
             s.work_j,
             s.joint_speed_rms_end,
             if s.success == Some(true) {
@@ -376,8 +376,8 @@ pub fn eval_cmd(args: EvalArgs, robot: Robot) -> Result<()> {
         report.episodes.len(),
         a.landing_ready_rate * 100.0,
         a.largest_corrected_deg,
-        secs(a.mean_time_to_tolerance_s),
-        secs(a.worst_time_to_tolerance_s),
+        num(a.mean_time_to_tolerance_s, 2),
+        num(a.worst_time_to_tolerance_s, 2),
         a.max_cross_axis_error_deg,
         a.mean_work_j,
         a.median_joint_speed_rms_end,

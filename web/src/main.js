@@ -300,14 +300,14 @@ function updateHud() {
     const coll = $('hud-coll');
     coll.textContent = pairs.length ? pairs.map((p) => p.join(' ↔ ')).join(', ') : 'none';
     coll.className = pairs.length ? 'hit' : '';
-    const atLast = ep.ended && ep.summary && f.seq === ep.frames.length - 1;
+    const atLast = ep.ended && ep.summary && f === ep.frames[ep.frames.length - 1];
     // frames a slow viewer lost are missing from the running sum: the end shows the summary's
     $('hud-work').textContent = `${(atLast ? ep.summary.work_j : f.work_j).toFixed(0)} J`;
     const speed = Math.sqrt(f.qd.reduce((s, v) => s + v * v, 0) / f.qd.length);
     $('hud-speed').textContent = `${speed.toFixed(2)} rad/s`;
     const verdict = $('hud-landing');
     const s = ep.summary;
-    const atEnd = ep.ended && f.seq === ep.frames.length - 1;
+    const atEnd = atLast;
     if (atEnd && s && s.landing_ready != null) {
       verdict.textContent = s.landing_ready
         ? 'ready'
