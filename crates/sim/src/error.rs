@@ -61,10 +61,21 @@ pub enum SimError {
 pub type Result<T, E = SimError> = std::result::Result<T, E>;
 
 /// Flattens a multi-line parser message (toml's carets and spans) into one line.
-pub(crate) fn one_line(msg: &str) -> String {
+pub fn one_line(msg: &str) -> String {
     msg.split('\n')
         .map(str::trim)
         .filter(|l| !l.is_empty() && !l.chars().all(|c| c == '|' || c == '^' || c == ' '))
         .collect::<Vec<_>>()
         .join(" ")
+        .chars()
+        // a quoted input can hold other control characters (a lone carriage return)
+        .flat_map(|c| {
+            let escaped: Vec<char> = if c.is_control() {
+                c.escape_default().collect()
+            } else {
+                vec![c]
+            };
+            escaped
+        })
+        .collect()
 }

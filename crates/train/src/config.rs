@@ -95,7 +95,7 @@ impl TrainConfig {
             TrainError::Config(format!(
                 "{}: {}",
                 path.display(),
-                e.to_string().replace('\n', " ")
+                astrodog_sim::one_line(&e.to_string())
             ))
         })?;
         let base = path.parent().unwrap_or(Path::new("."));
