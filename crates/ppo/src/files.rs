@@ -161,7 +161,7 @@ impl InFile {
         match meta.get(KEY_FORMAT) {
             None => return Err(bad(format!("not an {what}: no format in its header"))),
             Some(f) if f != format => {
-                return Err(bad(format!("format {f}, expected {format}")));
+                return Err(bad(format!("format {f:?}, expected {format}")));
             }
             Some(_) => {}
         }

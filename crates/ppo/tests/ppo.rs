@@ -851,7 +851,7 @@ fn damaged_or_mismatched_policy_files_are_refused() {
     });
     assert_refused(
         Policy::load(&other),
-        "format astrodog-policy/2, expected astrodog-policy/1",
+        "format \"astrodog-policy/2\", expected astrodog-policy/1",
     );
 
     std::fs::write(&other, &bytes).unwrap();

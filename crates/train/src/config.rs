@@ -115,8 +115,11 @@ impl TrainConfig {
         let scenario = self.task.validate(base).map_err(|e| e.to_string())?;
         self.ppo.validate().map_err(|e| e.to_string())?;
         let r = &self.run;
+        if !(1..=100_000).contains(&r.envs) {
+            return Err(format!("run: envs = {} must be in [1, 100000]", r.envs));
+        }
         let per_update = r.envs * self.task.decimation;
-        if r.envs == 0 || r.batch_steps == 0 || r.batch_steps % per_update != 0 {
+        if r.batch_steps == 0 || r.batch_steps % per_update != 0 {
             return Err(format!(
                 "run: batch_steps ({}) must be a positive multiple of envs x task.decimation ({} x {})",
                 r.batch_steps, r.envs, self.task.decimation
