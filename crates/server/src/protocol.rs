@@ -107,18 +107,7 @@ pub fn parse(text: &str) -> Result<ClientMessage, ClientError> {
         };
         // serde quotes the offending value as sent: escape its control characters so
         // the message stays one line
-        let text: String = format!("{what}: {e}")
-            .chars()
-            .flat_map(|c| {
-                let escaped: Vec<char> = if c.is_control() {
-                    c.escape_default().collect()
-                } else {
-                    vec![c]
-                };
-                escaped
-            })
-            .collect();
-        ClientError::new(code, text)
+        ClientError::new(code, astrodog_sim::escape_control(&format!("{what}: {e}")))
     })
 }
 

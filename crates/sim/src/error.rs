@@ -62,13 +62,20 @@ pub type Result<T, E = SimError> = std::result::Result<T, E>;
 
 /// Flattens a multi-line parser message (toml's carets and spans) into one line.
 pub fn one_line(msg: &str) -> String {
-    msg.split('\n')
+    let joined = msg
+        .split('\n')
         .map(str::trim)
         .filter(|l| !l.is_empty() && !l.chars().all(|c| c == '|' || c == '^' || c == ' '))
         .collect::<Vec<_>>()
-        .join(" ")
-        .chars()
-        // a quoted input can hold other control characters (a lone carriage return)
+        .join(" ");
+    // a quoted input can hold other control characters (a lone carriage return)
+    escape_control(&joined)
+}
+
+/// Escapes every control character (`\n`, `\r`, ...) so that text quoted from an
+/// input stays on one line.
+pub fn escape_control(text: &str) -> String {
+    text.chars()
         .flat_map(|c| {
             let escaped: Vec<char> = if c.is_control() {
                 c.escape_default().collect()

@@ -22,7 +22,7 @@ mod script;
 mod sim;
 
 pub use config::{Fidelity, SelfCollision, SimConfig};
-pub use error::{one_line, Result, SimError};
+pub use error::{escape_control, one_line, Result, SimError};
 pub use frame::{Frame, FrameRecord, SelfContact, TrajectoryHeader, TRAJECTORY_FORMAT};
 pub use perturb::Perturbation;
 pub use robot::{
