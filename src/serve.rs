@@ -52,6 +52,10 @@ pub struct ServeArgs {
     /// Trained policies (`*.safetensors`) offered as `policy/NAME`.
     #[arg(long, default_value = "policies")]
     policies: PathBuf,
+    /// Trajectory files (`*.json`, as `astrodog run --out` writes them) listed at
+    /// `/api/trajectories` for the page to replay.
+    #[arg(long, value_name = "DIR")]
+    trajectories: Option<PathBuf>,
     /// Robot description.
     #[arg(long, default_value = "urdf/a1.urdf")]
     urdf: PathBuf,
@@ -71,6 +75,7 @@ pub fn run(args: ServeArgs) -> Result<()> {
     cfg.scenarios_dir = args.scenarios;
     cfg.scripts_dir = args.scripts;
     cfg.policies_dir = args.policies;
+    cfg.trajectories_dir = args.trajectories;
     cfg.robot = super::load_robot(&args.urdf)?;
     cfg.policy_loader = Arc::new(TrainedPolicies {
         robot: cfg.robot.clone(),

@@ -103,6 +103,14 @@ fn serve_refuses_bad_options_in_one_line() {
             &["--addr", "127.0.0.1:0", "--scenarios", "no/such/dir"][..],
             "no scenario",
         ),
+        (
+            &["--addr", "127.0.0.1:0", "--trajectories", "no/such/dir"][..],
+            "trajectories folder no/such/dir: no such folder",
+        ),
+        (
+            &["--addr", "127.0.0.1:0", "--trajectories", "README.md"][..],
+            "trajectories folder README.md: not a folder",
+        ),
     ] {
         let out = serve(args).wait_with_output().unwrap();
         let err = String::from_utf8_lossy(&out.stderr);

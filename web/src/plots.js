@@ -5,6 +5,7 @@ import uPlot from 'uplot';
 const AXIS = { stroke: '#8391a9', grid: { stroke: '#1c2538', width: 1 }, ticks: { stroke: '#243049', width: 1 } };
 const ATT_COLORS = ['#ff6b6b', '#5fd47a', '#5aa9ff'];
 const LEG_COLORS = { FL: '#ffb347', FR: '#5aa9ff', RL: '#c38bff', RR: '#5fd47a' };
+const NO_B = [null, null, null];
 const JOINT_DASH = { hip: [], thigh: [6, 3], calf: [2, 2] };
 
 function jointStyle(name) {
@@ -96,9 +97,19 @@ export class Plots {
       ctx.restore();
     };
     const deg = (u, v) => (v == null ? '–' : `${v.toFixed(1)}°`);
+    // the compared episode's (B's) curves: the same colours, thin and dashed, shown only with a B
+    const attSeries = ['roll', 'pitch', 'yaw'].map((label, k) => ({ label, stroke: ATT_COLORS[k], width: 2, value: deg }));
+    const bSeries = ['roll', 'pitch', 'yaw'].map((label, k) => ({
+      label: `B ${label}`,
+      stroke: ATT_COLORS[k] + 'c0',
+      width: 1.4,
+      dash: [4, 3],
+      value: deg,
+      show: false,
+    }));
     this.att = new Chart(
       els.att,
-      ['roll', 'pitch', 'yaw'].map((label, k) => ({ label, stroke: ATT_COLORS[k], width: 2, value: deg })),
+      [...attSeries, ...bSeries],
       {
         hooks: { drawAxes: [drawTargets] },
         yRange: (u, min, max) => {
@@ -138,8 +149,16 @@ export class Plots {
     for (const c of [this.att, this.q, this.tau]) c.reset(duration);
   }
 
-  push(frame) {
-    this.att.push(frame.t, frame.euler_deg);
+  /** Shows or hides B's attitude curves. */
+  setCompare(on) {
+    this.compare = on;
+    for (let i = 4; i <= 6; i++) this.att.plot.setSeries(i, { show: on });
+  }
+
+  /** One frame, with the compared episode's frame at the same time (or null). */
+  push(frame, frameB = null) {
+    const b = frameB ? frameB.euler_deg : NO_B;
+    this.att.push(frame.t, [frame.euler_deg[0], frame.euler_deg[1], frame.euler_deg[2], b[0], b[1], b[2]]);
     this.q.push(frame.t, frame.q);
     this.tau.push(frame.t, frame.tau);
   }
@@ -157,5 +176,10 @@ export class Plots {
   /** Points drawn on the attitude chart. */
   points() {
     return this.att.data[0].length;
+  }
+
+  /** Points of B's pitch curve that hold a value. */
+  pointsB() {
+    return this.compare ? this.att.data[5].filter((v) => v != null).length : 0;
   }
 }

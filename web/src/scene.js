@@ -73,6 +73,8 @@ export class RobotView {
     this.scene.add(axes);
 
     this.links = [];
+    this.second = null;
+    this.secondShown = false;
     this.ghost = null;
     this.renderCount = 0;
     this.resize();
@@ -94,31 +96,10 @@ export class RobotView {
 
   /** Builds the robot's links from the robot description (visual geometry, else collision). */
   build(desc) {
+    this.desc = desc;
     for (const l of this.links) this.scene.remove(l.group);
-    this.links = desc.links.map((link) => {
-      const group = new THREE.Group();
-      const color = new THREE.Color(LINK_COLORS[linkKind(link.name)]);
-      const material = new THREE.MeshStandardMaterial({ color, metalness: 0.25, roughness: 0.55 });
-      const geoms = link.visual.length ? link.visual : link.collision;
-      for (const g of geoms) {
-        const geometry = shapeGeometry(g.shape);
-        if (!geometry) continue;
-        const mesh = new THREE.Mesh(geometry, material);
-        mesh.position.set(...g.origin.xyz);
-        mesh.quaternion.copy(quat(g.origin.quat_wxyz));
-        group.add(mesh);
-        const edges = new THREE.LineSegments(
-          new THREE.EdgesGeometry(geometry, 30),
-          new THREE.LineBasicMaterial({ color: 0x0b0f17, transparent: true, opacity: 0.35 }),
-        );
-        edges.position.copy(mesh.position);
-        edges.quaternion.copy(mesh.quaternion);
-        group.add(edges);
-      }
-      if (link.parent === null) group.add(new THREE.AxesHelper(0.22));
-      this.scene.add(group);
-      return { name: link.name, group, material, color };
-    });
+    this.links = this.makeRobot(desc, 1);
+    this.setSecond(false);
     // the target ghost: the trunk's outline and axes at the target attitude
     const trunk = desc.links[0];
     const g = trunk.collision[0] || trunk.visual[0];
@@ -143,6 +124,62 @@ export class RobotView {
     this.ghost.add(gaxes);
     this.scene.add(this.ghost);
     this.setTarget([1, 0, 0, 0]);
+  }
+
+  /** One robot's link groups; `opacity` < 1 draws it translucent and tinted (the second robot). */
+  makeRobot(desc, opacity) {
+    const second = opacity < 1;
+    return desc.links.map((link) => {
+      const group = new THREE.Group();
+      const color = second ? new THREE.Color(0x7fe0ff) : new THREE.Color(LINK_COLORS[linkKind(link.name)]);
+      const material = new THREE.MeshStandardMaterial({
+        color,
+        metalness: 0.25,
+        roughness: 0.55,
+        transparent: second,
+        opacity,
+        depthWrite: !second,
+      });
+      const geoms = link.visual.length ? link.visual : link.collision;
+      for (const g of geoms) {
+        const geometry = shapeGeometry(g.shape);
+        if (!geometry) continue;
+        const mesh = new THREE.Mesh(geometry, material);
+        mesh.position.set(...g.origin.xyz);
+        mesh.quaternion.copy(quat(g.origin.quat_wxyz));
+        if (second) mesh.renderOrder = 2;
+        group.add(mesh);
+        if (second) continue;
+        const edges = new THREE.LineSegments(
+          new THREE.EdgesGeometry(geometry, 30),
+          new THREE.LineBasicMaterial({ color: 0x0b0f17, transparent: true, opacity: 0.35 }),
+        );
+        edges.position.copy(mesh.position);
+        edges.quaternion.copy(mesh.quaternion);
+        group.add(edges);
+      }
+      if (link.parent === null) group.add(new THREE.AxesHelper(second ? 0.16 : 0.22));
+      this.scene.add(group);
+      return { name: link.name, group, material, color };
+    });
+  }
+
+  /** Shows or hides the second, translucent robot (built on first use). */
+  setSecond(on) {
+    if (on && !this.second && this.desc) this.second = this.makeRobot(this.desc, 0.38);
+    for (const l of this.second || []) l.group.visible = on;
+    this.secondShown = !!(on && this.second);
+  }
+
+  /** Poses the second robot from a frame of the compared episode. */
+  poseSecond(frame) {
+    if (!this.secondShown || !frame) return;
+    frame.link_poses.forEach((p, i) => {
+      const l = this.second[i];
+      if (!l) return;
+      l.group.position.set(p[0], p[1], p[2]);
+      l.group.quaternion.set(p[4], p[5], p[6], p[3]);
+    });
   }
 
   /** Target attitude as the server computes it from the scenario, `[w, x, y, z]`. */

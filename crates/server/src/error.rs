@@ -28,6 +28,14 @@ pub enum ServerError {
         /// The folder.
         path: PathBuf,
     },
+    /// The folder given with `--trajectories` cannot be listed.
+    #[error("trajectories folder {path}: {reason}")]
+    TrajectoriesDir {
+        /// The folder.
+        path: PathBuf,
+        /// Why (no such folder, not a folder, not readable).
+        reason: String,
+    },
     /// The address could not be bound.
     #[error("cannot listen on {addr}: {source}")]
     Bind {

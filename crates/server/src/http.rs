@@ -25,6 +25,8 @@ pub fn router(app: Arc<AppState>) -> Router {
         .route("/api/policies", get(policies))
         .route("/api/robot", get(robot))
         .route("/api/stats", get(stats))
+        .route(crate::TRAJECTORIES_PATH, get(trajectories))
+        .route("/api/trajectories/{*name}", get(trajectory_file))
         .route("/api/{*rest}", get(no_such_endpoint))
         .route("/ws", get(ws))
         .fallback(static_file)
@@ -144,11 +146,50 @@ async fn stats(State(app): State<Arc<AppState>>) -> impl IntoResponse {
     Json(app.stats.snapshot())
 }
 
+/// The trajectory files, `[]` when the server was started without `--trajectories`.
+async fn trajectories(State(app): State<Arc<AppState>>) -> Response {
+    let Some(dir) = app.trajectories.clone() else {
+        return Json(json!([])).into_response();
+    };
+    match tokio::task::spawn_blocking(move || dir.list()).await {
+        Ok(list) => Json(list).into_response(),
+        Err(e) => (
+            StatusCode::INTERNAL_SERVER_ERROR,
+            format!("cannot list the trajectories: {e}\n"),
+        )
+            .into_response(),
+    }
+}
+
+/// One trajectory file, when its name resolves inside the trajectory folder.
+async fn trajectory_file(State(app): State<Arc<AppState>>, req: Request) -> Response {
+    let rest = req
+        .uri()
+        .path()
+        .strip_prefix(crate::TRAJECTORIES_PATH)
+        .unwrap_or("");
+    let Some(path) = app.trajectories.as_ref().and_then(|d| d.resolve(rest)) else {
+        return (
+            StatusCode::NOT_FOUND,
+            Json(json!({"error": "no such trajectory; see /api/trajectories"})),
+        )
+            .into_response();
+    };
+    match ServeFile::new(path).try_call(req).await {
+        Ok(res) => res.map(Body::new),
+        Err(e) => (
+            StatusCode::INTERNAL_SERVER_ERROR,
+            format!("cannot read the file: {e}\n"),
+        )
+            .into_response(),
+    }
+}
+
 async fn no_such_endpoint() -> impl IntoResponse {
     (
         StatusCode::NOT_FOUND,
         Json(
-            json!({"error": "no such endpoint; see /api/health, /api/scenarios, /api/policies, /api/robot, /api/stats"}),
+            json!({"error": "no such endpoint; see /api/health, /api/scenarios, /api/policies, /api/robot, /api/stats, /api/trajectories"}),
         ),
     )
 }

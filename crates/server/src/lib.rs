@@ -2,7 +2,7 @@
 //!
 //! `astrodog serve` binds an axum server (loopback by default) that serves the page in
 //! `web/`, JSON endpoints (`/api/health`, `/api/scenarios`, `/api/policies`,
-//! `/api/robot`, `/api/stats`) and a WebSocket (`/ws`) on which each viewer runs its
+//! `/api/robot`, `/api/stats`, `/api/trajectories`) and a WebSocket (`/ws`) on which each viewer runs its
 //! own episode. Episodes run through astrodog-env's one runner; the server is only a
 //! frame sink (see [`protocol`] for the messages).
 //!
@@ -22,6 +22,7 @@ pub mod protocol;
 mod robot_desc;
 mod session;
 mod stats;
+mod trajectories;
 mod web_root;
 
 use std::net::SocketAddr;
@@ -40,6 +41,7 @@ pub use error::{ClientError, ErrorCode, ServerError};
 pub use http::allowed_hosts;
 pub use robot_desc::RobotDescription;
 pub use stats::{LatencySummary, Stats, StatsSnapshot};
+pub use trajectories::{TrajectoryDir, TrajectoryEntry, TRAJECTORIES_PATH};
 pub use web_root::{WebRoot, PAGE_PACKAGES};
 
 /// The address `astrodog serve` binds by default: loopback only.
@@ -97,6 +99,9 @@ pub struct ServerConfig {
     pub scripts_dir: PathBuf,
     /// Trained policies (`*.safetensors`), offered as `policy/NAME`.
     pub policies_dir: PathBuf,
+    /// Trajectory files (`*.json`) offered for replay at `/api/trajectories`
+    /// (`--trajectories`); none when absent.
+    pub trajectories_dir: Option<PathBuf>,
     /// The robot.
     pub robot: Robot,
     /// Loads trained policies.
@@ -118,6 +123,7 @@ impl ServerConfig {
             scenarios_dir: root.join("tests/scenarios"),
             scripts_dir: root.join("tests/scenarios/scripts"),
             policies_dir: root.join("policies"),
+            trajectories_dir: None,
             robot: Robot::a1(),
             policy_loader: Arc::new(NoTrainedPolicies),
             limits: Limits::default(),
@@ -142,6 +148,8 @@ struct AppState {
     allowed_hosts: Vec<String>,
     /// The page's folder.
     web: WebRoot,
+    /// The trajectory folder, when one was given.
+    trajectories: Option<TrajectoryDir>,
 }
 
 /// A bound server, ready to run.
@@ -161,6 +169,11 @@ impl Server {
         let web = WebRoot::new(&cfg.web_dir).map_err(|_| ServerError::WebDir {
             path: cfg.web_dir.clone(),
         })?;
+        let trajectories = cfg
+            .trajectories_dir
+            .as_deref()
+            .map(TrajectoryDir::new)
+            .transpose()?;
         let catalog = Catalog::load(
             &cfg.robot,
             &cfg.scenarios_dir,
@@ -188,6 +201,7 @@ impl Server {
             bound,
             allowed_hosts: allowed_hosts(bound, &cfg.allowed_hosts),
             web,
+            trajectories,
         });
         let router = http::router(app.clone());
         Ok(Self {

@@ -37,17 +37,8 @@ impl WebRoot {
     /// directory standing for its `index.html`, and of `node_modules/` only the page's
     /// packages. `None` for anything else.
     pub fn resolve(&self, request_path: &str) -> Option<PathBuf> {
-        let decoded = percent_decode(request_path)?;
-        let mut segments = Vec::new();
-        for seg in decoded.split('/') {
-            match seg {
-                "" | "." => continue,
-                ".." => return None,
-                s if s.contains('\\') || s.contains('\0') => return None,
-                s => segments.push(s),
-            }
-        }
-        if segments.first() == Some(&"node_modules") {
+        let segments = safe_segments(request_path)?;
+        if segments.first().map(String::as_str) == Some("node_modules") {
             let package = segments.get(1)?;
             if !PAGE_PACKAGES.iter().any(|(p, _)| p == package) {
                 return None;
@@ -58,8 +49,7 @@ impl WebRoot {
         if path.is_dir() {
             path.push("index.html");
         }
-        let resolved = path.canonicalize().ok()?;
-        (resolved.starts_with(&self.root) && resolved.is_file()).then_some(resolved)
+        contained_file(&self.root, &path)
     }
 
     /// The page's packages that are not installed under `node_modules/`.
@@ -75,6 +65,29 @@ impl WebRoot {
     pub fn install_command(&self) -> String {
         format!("npm ci --prefix {}", self.dir.display())
     }
+}
+
+/// The segments of a request path: percent-decoded once, empty and `.` segments
+/// dropped; `None` when a segment is `..` or holds a backslash or NUL.
+pub(crate) fn safe_segments(request_path: &str) -> Option<Vec<String>> {
+    let decoded = percent_decode(request_path)?;
+    let mut segments = Vec::new();
+    for seg in decoded.split('/') {
+        match seg {
+            "" | "." => continue,
+            ".." => return None,
+            s if s.contains('\\') || s.contains('\0') => return None,
+            s => segments.push(s.to_string()),
+        }
+    }
+    Some(segments)
+}
+
+/// `path` resolved (links followed) when it is a file still under `root`, itself
+/// resolved; `None` otherwise.
+pub(crate) fn contained_file(root: &Path, path: &Path) -> Option<PathBuf> {
+    let resolved = path.canonicalize().ok()?;
+    (resolved.starts_with(root) && resolved.is_file()).then_some(resolved)
 }
 
 /// `%XX` escapes decoded; `None` when an escape is malformed or the result is not UTF-8.
