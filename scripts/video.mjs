@@ -147,7 +147,7 @@ async function main() {
       throw new Error(`timed out waiting for ${what}${errors.length ? `: ${errors.join('; ')}` : ''}`);
     };
     // the video is the 3D view with its HUD: hide the plots so the view fills the page
-    const hidePlots = () => page.addStyleTag({ content: '#plots{display:none} main{grid-template-columns:1fr !important} #start-panel,#legend3d{display:none}' });
+    const hidePlots = () => page.addStyleTag({ content: '#plots,#bar,#start-panel,#legend3d,#toast{display:none !important} main{grid-template-columns:1fr !important}' });
     if (opts.trajectory) {
       await page.goto(`${url}?autoplay=0`);
       await hidePlots();

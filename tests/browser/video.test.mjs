@@ -64,12 +64,14 @@ test('the Record button saves the replay at the chosen speed as WebM that decode
   const info = readWebm(bytes);
   assert.equal(info.docType, 'webm');
   assert.ok(info.width > 100 && info.height > 100, `${info.width}x${info.height}`);
-  // MediaRecorder gets one frame per rendered frame; it may drop a few when busy
+  // MediaRecorder is handed one frame per rendered frame and drops frames when the
+  // machine is busy (a third to two thirds kept on these 2 loaded cores); the frame-exact
+  // path is renderVideo, below
   const drawn = s.lastRecording.framesDrawn;
-  assert.ok(info.frames.length >= drawn * 0.8 && info.frames.length <= drawn, `${info.frames.length} frames in the file of ${drawn} drawn`);
-  // 1.5 s at 0.5x lasts 3 s of video
+  assert.ok(info.frames.length >= Math.max(5, drawn * 0.25) && info.frames.length <= drawn, `${info.frames.length} frames in the file of ${drawn} drawn`);
+  // 1.5 s at 0.5x: at least 3 s of video, in real time (no longer than the recording lasted)
   const lastMs = info.frames[info.frames.length - 1].timestampMs;
-  assert.ok(lastMs > 2500 && lastMs < 4500, `the video lasts the replay at 0.5x: ${lastMs} ms`);
+  assert.ok(lastMs > 2700 && lastMs <= s.lastRecording.wallMs + 300, `the video lasts the replay at 0.5x: ${lastMs} ms of ${s.lastRecording.wallMs} ms recorded`);
   const decoded = await page.evaluate(async () => window.astrodog.decodeWebm(window.astrodog.lastRecordingBytes()));
   assert.equal(decoded.decoded, info.frames.length, `every frame decodes: ${JSON.stringify(decoded)}`);
   if (ffprobe) assert.equal(ffprobeFrames(file), info.frames.length, 'ffprobe agrees');

@@ -92,7 +92,8 @@ function frameLoop() {
     requestAnimationFrame(loop);
     if (app.offline) return;
     const t0 = performance.now();
-    const dt = Math.min(0.1, (now - last) / 1000);
+    // a slow renderer (software WebGL) still plays at the chosen speed, up to 4 fps
+    const dt = Math.min(0.25, (now - last) / 1000);
     last = now;
     tickReplay(dt);
     if (app.latest && (app.latest.seq !== app.shownSeq || app.latest !== app.shownFrame)) {
@@ -227,7 +228,7 @@ window.astrodog = {
       bT: app.latestB ? app.latestB.t : null,
       posedByKinematics: ep ? !!ep.posedByKinematics : false,
       recording: isRecording(),
-      lastRecording: app.lastRecording ? { size: app.lastRecording.size, framesDrawn: app.lastRecording.framesDrawn, mime: app.lastRecording.mime, name: app.lastRecording.name } : null,
+      lastRecording: app.lastRecording ? { size: app.lastRecording.size, framesDrawn: app.lastRecording.framesDrawn, wallMs: app.lastRecording.wallMs, mime: app.lastRecording.mime, name: app.lastRecording.name } : null,
       link: `?${linkParams()}`,
     };
   },

@@ -1,5 +1,5 @@
 // Live plots (uPlot): attitude against time with the target and tolerance band, joint
-// angles and joint torques. Data arrive per frame; charts redraw at most ~15 times a second.
+// angles and joint torques. Data arrive per frame; charts redraw at most 10 times a second.
 import uPlot from 'uplot';
 
 const AXIS = { stroke: '#8391a9', grid: { stroke: '#1c2538', width: 1 }, ticks: { stroke: '#243049', width: 1 } };
@@ -31,7 +31,7 @@ class Chart {
         series: [{ label: 't (s)', value: (u, v) => (v == null ? '–' : v.toFixed(2)) }, ...series],
         scales: { x: { time: false, range: () => [0, self.xmax] }, y: opts.yRange ? { range: opts.yRange } : {} },
         axes: [{ ...AXIS }, { ...AXIS, size: 46 }],
-        legend: { live: true },
+        legend: opts.legend === false ? { show: false } : { live: true },
         cursor: { drag: { x: false, y: false } },
         hooks: opts.hooks || {},
       },
@@ -126,8 +126,9 @@ export class Plots {
         width: 1.4,
         value: (u, v) => (v == null ? '–' : `${v.toFixed(2)}${unit}`),
       }));
-    this.q = new Chart(els.q, jointSeries(' rad'));
-    this.tau = new Chart(els.tau, jointSeries(' N m'));
+    // the joint charts' legend is the compact one below; uPlot's own is not kept up
+    this.q = new Chart(els.q, jointSeries(' rad'), { legend: false });
+    this.tau = new Chart(els.tau, jointSeries(' N m'), { legend: false });
     // one compact legend per joint chart: colour = leg, line style = joint
     for (const el of [els.q, els.tau]) {
       const plot = el.closest('.plot');
@@ -163,9 +164,9 @@ export class Plots {
     this.tau.push(frame.t, frame.tau);
   }
 
-  /** Redraws what changed, at most every 66 ms; returns whether it drew. */
+  /** Redraws what changed, at most every 100 ms; returns whether it drew. */
   flush(now, force = false) {
-    if (!force && now - this.last < 66) return false;
+    if (!force && now - this.last < 100) return false;
     this.last = now;
     let drew = false;
     for (const c of [this.att, this.q, this.tau]) drew = c.flush() || drew;

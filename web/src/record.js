@@ -78,7 +78,7 @@ export const isRecording = () => !!recorder;
 
 /** Called by the frame loop after each render while recording. */
 export function recordTick() {
-  if (!recorder || recorder.stopping) return;
+  if (!recorder || recorder.stopping || recorder.starting) return;
   composeFrame();
   recorder.track.requestFrame();
   recorder.frames += 1;
@@ -110,7 +110,8 @@ export function startRecording({ replay }) {
       const bytes = new Uint8Array(await blob.arrayBuffer());
       const ep = app.episode;
       const name = `astrodog-${ep ? (ep.info.scenario_id || ep.info.scenario.name || 'episode') : 'view'}-${app.speed}x.webm`.replace(/[^\w.-]+/g, '_');
-      app.lastRecording = { bytes, framesDrawn: recorder ? recorder.frames : 0, mime, name, size: bytes.length };
+      const wallMs = recorder && recorder.startedAt ? performance.now() - recorder.startedAt : null;
+      app.lastRecording = { bytes, framesDrawn: recorder ? recorder.frames : 0, mime, name, size: bytes.length, wallMs };
       recorder = null;
       const a = document.createElement('a');
       a.href = URL.createObjectURL(blob);
@@ -124,19 +125,26 @@ export function startRecording({ replay }) {
     };
   });
   recorder.done = done;
+  // the replay starts once the recorder takes frames, so that its first frames are kept
+  recorder.starting = true;
+  mr.onstart = () => {
+    if (!recorder) return;
+    recorder.starting = false;
+    recorder.startedAt = performance.now();
+    if (replay) replay();
+  };
   mr.start(1000);
   $('record').classList.add('on');
   $('record').textContent = '■ Stop';
-  if (replay) replay();
   return done;
 }
 
 export function stopRecording() {
   if (!recorder || recorder.stopping) return;
   recorder.stopping = true;
-  const frames = recorder.frames;
-  recorder.mr.stop();
-  recorder.framesFinal = frames;
+  // the encoder is given a moment for the last frames before the file is closed
+  const r = recorder;
+  setTimeout(() => r.mr.stop(), 250);
 }
 
 // ---------- frame-by-frame video ----------
@@ -203,9 +211,9 @@ export async function renderVideo({ fps = 30, speed = 1, from = 0, to = null, bi
   }
 }
 
-/** The frames side by side, scaled to 320 px wide each, as a PNG data URL. */
+/** The frames side by side, scaled to 360 px wide each, as a PNG data URL. */
 async function frameStrip(bitmaps) {
-  const w = 320;
+  const w = 360;
   const h = Math.round((w * bitmaps[0].height) / bitmaps[0].width);
   const c = document.createElement('canvas');
   c.width = w * bitmaps.length;
