@@ -1,5 +1,6 @@
 // The page's own cost: main-thread JavaScript time per rendered frame (Chrome's
-// ScriptDuration from the DevTools protocol, over the frames the view rendered) during a
+// ScriptDuration from the DevTools protocol in thread CPU time, over the frames the view
+// rendered) during a
 // live episode at 1x and at 10x, and with two robots; at most 4 ms at 1600x900.
 import { test, before, after } from 'node:test';
 import assert from 'node:assert/strict';
@@ -16,7 +17,8 @@ before(async () => {
   browser = await openBrowser();
   page = browser.page;
   cdp = await page.context().newCDPSession(page);
-  await cdp.send('Performance.enable');
+  // thread time: the main thread's CPU time, not stretched by other work on a busy machine
+  await cdp.send('Performance.enable', { timeDomain: 'threadTicks' });
 });
 
 after(async () => {

@@ -4,6 +4,13 @@
 import { app, $, fmtDeg } from './app.js';
 import { angleDiffDeg } from './trajectory.js';
 
+/** Writes text and class only when they change (an unchanged write still costs a layout). */
+function setText(id, text, cls) {
+  const el = $(id);
+  if (el.textContent !== text) el.textContent = text;
+  if (cls !== undefined && el.className !== cls) el.className = cls;
+}
+
 const fmtDiff = (v) => (v == null ? '–' : `${v > 0 ? '+' : ''}${v.toFixed(1)}°`);
 
 function landingVerdict(ep, atEnd) {
@@ -26,31 +33,26 @@ export function updateHud() {
   const ep = app.episode;
   if (f && ep) {
     const sc = ep.info.scenario;
-    $('hud-t').textContent = `t = ${f.t.toFixed(2)} / ${sc.duration_s.toFixed(2)} s`;
+    setText('hud-t', `t = ${f.t.toFixed(2)} / ${sc.duration_s.toFixed(2)} s`);
     const tol = sc.success ? sc.success.tolerance_deg : null;
     for (let k = 0; k < 3; k++) {
-      $(`hud-att-${k}`).textContent = fmtDeg(f.euler_deg[k]);
-      $(`hud-tgt-${k}`).textContent = ep.info.hasTarget === false ? '–' : fmtDeg(sc.target.attitude_deg[k]);
+      setText(`hud-att-${k}`, fmtDeg(f.euler_deg[k]));
+      setText(`hud-tgt-${k}`, ep.info.hasTarget === false ? '–' : fmtDeg(sc.target.attitude_deg[k]));
       const e = f.attitude_error_deg ? f.attitude_error_deg[k] : null;
-      const el = $(`hud-err-${k}`);
-      el.textContent = fmtDeg(e);
-      el.className = tol != null && e != null && Math.abs(e) <= tol ? 'ok' : '';
+      setText(`hud-err-${k}`, fmtDeg(e), tol != null && e != null && Math.abs(e) <= tol ? 'ok' : '');
     }
     const total = f.reward && typeof f.reward.total === 'number' ? f.reward.total : null;
-    $('hud-reward').textContent = total == null ? '–' : `${total.toFixed(3)}  (Σ ${f.reward_sum.toFixed(1)})`;
+    setText('hud-reward', total == null ? '–' : `${total.toFixed(3)}  (Σ ${f.reward_sum.toFixed(1)})`);
     const pairs = f.self_collisions || [];
-    const coll = $('hud-coll');
-    coll.textContent = pairs.length ? pairs.map((p) => p.join(' ↔ ')).join(', ') : 'none';
-    coll.className = pairs.length ? 'hit' : '';
+    setText('hud-coll', pairs.length ? pairs.map((p) => p.join(' ↔ ')).join(', ') : 'none', pairs.length ? 'hit' : '');
     const atLast = ep.ended && f === ep.frames[ep.frames.length - 1];
     // frames a slow viewer lost are missing from the running sum: the end shows the summary's
     const work = atLast && ep.summary && typeof ep.summary.work_j === 'number' ? ep.summary.work_j : f.work_j;
-    $('hud-work').textContent = `${work.toFixed(0)} J`;
+    setText('hud-work', `${work.toFixed(0)} J`);
     const speed = Math.sqrt(f.qd.reduce((s, v) => s + v * v, 0) / f.qd.length);
-    $('hud-speed').textContent = `${speed.toFixed(2)} rad/s`;
+    setText('hud-speed', `${speed.toFixed(2)} rad/s`);
     const [verdict, cls] = landingVerdict(ep, atLast);
-    $('hud-landing').textContent = verdict;
-    $('hud-landing').className = cls;
+    setText('hud-landing', verdict, cls);
   }
   updateCompareHud();
   const now = performance.now();
@@ -64,20 +66,20 @@ export function updateHud() {
   } else if (ep) {
     stream = `${ep.info.policy} · ${app.rate.frames.length} frames/s (${ep.info.control_hz} Hz × ${app.speed.toFixed(2)}) · dropped ${ep.dropped} · ${fps}`;
   }
-  $('hud-stream').textContent = stream;
+  setText('hud-stream', stream);
 }
 
 /** B's attitude at A's time, and B - A per axis. */
 function updateCompareHud() {
   const b = app.compare;
-  $('hud-b').hidden = !b;
+  if ($('hud-b').hidden !== !b) $('hud-b').hidden = !b;
   if (!b) return;
-  $('hud-b-name').textContent = b.label || b.info.policy;
+  setText('hud-b-name', b.label || b.info.policy);
   const fa = app.latest;
   const fb = app.latestB;
   for (let k = 0; k < 3; k++) {
-    $(`hud-b-att-${k}`).textContent = fb ? fmtDeg(fb.euler_deg[k]) : '–';
-    $(`hud-b-diff-${k}`).textContent = fa && fb ? fmtDiff(angleDiffDeg(fb.euler_deg[k], fa.euler_deg[k])) : '–';
+    setText(`hud-b-att-${k}`, fb ? fmtDeg(fb.euler_deg[k]) : '–');
+    setText(`hud-b-diff-${k}`, fa && fb ? fmtDiff(angleDiffDeg(fb.euler_deg[k], fa.euler_deg[k])) : '–');
   }
 }
 

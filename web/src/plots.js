@@ -1,5 +1,6 @@
 // Live plots (uPlot): attitude against time with the target and tolerance band, joint
-// angles and joint torques. Data arrive per frame; charts redraw at most 10 times a second.
+// angles and joint torques. Data arrive per frame; the attitude chart redraws at most 10 times a second, the joint
+// charts 5.
 import uPlot from 'uplot';
 
 const AXIS = { stroke: '#8391a9', grid: { stroke: '#1c2538', width: 1 }, ticks: { stroke: '#243049', width: 1 } };
@@ -160,16 +161,22 @@ export class Plots {
   push(frame, frameB = null) {
     const b = frameB ? frameB.euler_deg : NO_B;
     this.att.push(frame.t, [frame.euler_deg[0], frame.euler_deg[1], frame.euler_deg[2], b[0], b[1], b[2]]);
-    this.q.push(frame.t, frame.q);
-    this.tau.push(frame.t, frame.tau);
+    // the joint charts (24 curves, a few hundred pixels wide) take every third frame
+    if ((frame.index ?? frame.seq ?? 0) % 3 === 0) {
+      this.q.push(frame.t, frame.q);
+      this.tau.push(frame.t, frame.tau);
+    }
   }
 
   /** Redraws what changed, at most every 100 ms; returns whether it drew. */
   flush(now, force = false) {
     if (!force && now - this.last < 100) return false;
     this.last = now;
+    // the attitude chart every time, the joint charts in turn (5 times a second each)
+    this.turn = (this.turn || 0) + 1;
+    const charts = force ? [this.att, this.q, this.tau] : [this.att, this.turn % 2 ? this.q : this.tau];
     let drew = false;
-    for (const c of [this.att, this.q, this.tau]) drew = c.flush() || drew;
+    for (const c of charts) drew = c.flush() || drew;
     if (drew) this.updates += 1;
     return drew;
   }
