@@ -144,7 +144,7 @@ export function updateButtons() {
   $('replay').disabled = !(app.episode && app.episode.frames.length > 1 && app.mode !== 'live');
   $('compare-pin').disabled = !(app.episode && app.episode.frames.length > 1);
   $('compare-clear').disabled = !app.compare;
-  $('record').disabled = !(app.episode && app.episode.frames.length > 1) && !app.recording;
+  $('record').disabled = !(app.episode && app.episode.frames.length > 1);
   const mode = $('hud-mode');
   const label =
     app.mode === 'live'
