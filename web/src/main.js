@@ -130,8 +130,8 @@ const handlers = {
   hello: () => {
     if (app.episode || linkPlan.traj) return;
     if (params.get('autoplay') !== '0') {
-      if (linkPlan.t != null) app.pendingTime = linkPlan.t;
       run();
+      // a link's time: the episode is shown paused there once its frames reach it
       if (linkPlan.t != null) app.pendingTime = linkPlan.t;
     }
   },
