@@ -246,7 +246,7 @@ pub fn training(robot: Robot, config: &std::path::Path, updates: usize, json: bo
     );
     let loaded = TrainConfig::load(config)?;
     let cfg = &loaded.config;
-    let obs_dim = astrodog_env::observation_len(cfg.task.attitude_encoding);
+    let obs_dim = cfg.task.observation().len();
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let mut runs = Vec::new();
     let mut counts = vec![1usize];

@@ -14,7 +14,8 @@ mod trajectory;
 pub use controller::{Controller, ScriptController, ZeroPolicy};
 pub use mdp::{
     action_to_targets, observation_layout, observation_len, observe, uniform_rotation,
-    AttitudeEncoding, AttitudeRange, MdpEnv, PerturbRanges, Range, StepOutcome, TaskConfig,
+    AttitudeEncoding, AttitudeRange, MdpEnv, ObservationSpec, PerturbRanges, Range, StepOutcome,
+    TaskConfig,
 };
 pub use reward::{attitude_error, RewardConfig, RewardInput, RewardState, RewardTerms};
 pub use runner::{

@@ -12,7 +12,7 @@ use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::reward::{RewardConfig, RewardTerms};
-use crate::stepper::Stepper;
+use crate::stepper::{Sensed, Stepper};
 
 /// How the observation encodes the trunk attitude (relative to the target).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -51,20 +51,93 @@ impl AttitudeEncoding {
     }
 }
 
-/// Observation length: q (12), qd (12), then the attitude.
-pub fn observation_len(encoding: AttitudeEncoding) -> usize {
-    2 * NUM_JOINTS + encoding.len()
+/// What the observation holds: always `q` (12), `qd` (12) and the attitude relative to
+/// the goal; optionally the trunk's body rate (a gyro, 3) and the previous action (12).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ObservationSpec {
+    /// How the attitude is encoded.
+    pub attitude: AttitudeEncoding,
+    /// The trunk's angular velocity in its own frame (rad/s), as sensed.
+    pub body_rate: bool,
+    /// The previous decision's normalised action (clipped to [-1, 1]; 0 at the start).
+    pub previous_action: bool,
 }
 
-/// The observation layout, in words, for policy files.
-pub fn observation_layout(encoding: AttitudeEncoding) -> String {
-    match encoding {
-        AttitudeEncoding::Euler => "q[12] rad, qd[12] rad/s, attitude relative to target [roll, pitch, yaw] rad (z-x-y)".into(),
-        AttitudeEncoding::Rotation6d => "q[12] rad, qd[12] rad/s, attitude relative to target: rotation matrix columns x[3], y[3]".into(),
+impl ObservationSpec {
+    /// The seed's observation with an attitude encoding and nothing more.
+    pub fn plain(attitude: AttitudeEncoding) -> Self {
+        Self {
+            attitude,
+            ..Self::default()
+        }
+    }
+
+    /// Observation length.
+    pub fn len(&self) -> usize {
+        2 * NUM_JOINTS
+            + self.attitude.len()
+            + if self.body_rate { 3 } else { 0 }
+            + if self.previous_action { NUM_JOINTS } else { 0 }
+    }
+
+    /// Always false: an observation has values.
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+
+    /// The observation layout, in words, for policy files.
+    pub fn layout(&self) -> String {
+        let mut s = match self.attitude {
+            AttitudeEncoding::Euler => "q[12] rad, qd[12] rad/s, attitude relative to target [roll, pitch, yaw] rad (z-x-y)".to_string(),
+            AttitudeEncoding::Rotation6d => "q[12] rad, qd[12] rad/s, attitude relative to target: rotation matrix columns x[3], y[3]".to_string(),
+        };
+        if self.body_rate {
+            s.push_str(", body rate (trunk frame)[3] rad/s");
+        }
+        if self.previous_action {
+            s.push_str(", previous action[12] (normalised, clipped)");
+        }
+        s
+    }
+
+    /// Writes the observation of a sensed state into `out` (`previous` is the previous
+    /// normalised action, read only when the spec observes it).
+    pub fn write(&self, sensed: &Sensed, goal: &Goal, previous: &[f32], out: &mut [f32]) {
+        observe(
+            &sensed.q,
+            &sensed.qd,
+            &sensed.attitude,
+            goal,
+            self.attitude,
+            out,
+        );
+        let mut k = 2 * NUM_JOINTS + self.attitude.len();
+        if self.body_rate {
+            for i in 0..3 {
+                out[k + i] = sensed.body_rate[i] as f32;
+            }
+            k += 3;
+        }
+        if self.previous_action {
+            for (o, a) in out[k..k + NUM_JOINTS].iter_mut().zip(previous) {
+                *o = a.clamp(-1.0, 1.0);
+            }
+        }
     }
 }
 
-/// Writes the observation `[q, qd, attitude relative to the goal]` into `out`.
+/// Observation length of the seed's layout: q (12), qd (12), then the attitude.
+pub fn observation_len(encoding: AttitudeEncoding) -> usize {
+    ObservationSpec::plain(encoding).len()
+}
+
+/// The seed's observation layout, in words.
+pub fn observation_layout(encoding: AttitudeEncoding) -> String {
+    ObservationSpec::plain(encoding).layout()
+}
+
+/// Writes the seed's observation `[q, qd, attitude relative to the goal]` into the
+/// first values of `out`.
 pub fn observe(
     q: &[f64; NUM_JOINTS],
     qd: &[f64; NUM_JOINTS],
@@ -172,6 +245,24 @@ pub struct TaskConfig {
     /// Ranges of the perturbations, drawn per episode (none by default).
     #[serde(default)]
     pub perturb: PerturbRanges,
+    /// Observe the trunk's body rate (a gyro, with the episode's gyro noise) after the
+    /// attitude (off by default: the seed's observation).
+    #[serde(default)]
+    pub observe_body_rate: bool,
+    /// Observe the previous decision's action after everything else (off by default).
+    #[serde(default)]
+    pub observe_previous_action: bool,
+}
+
+impl TaskConfig {
+    /// What this task's observation holds.
+    pub fn observation(&self) -> ObservationSpec {
+        ObservationSpec {
+            attitude: self.attitude_encoding,
+            body_rate: self.observe_body_rate,
+            previous_action: self.observe_previous_action,
+        }
+    }
 }
 
 /// The `[task.perturb]` of a training config: each of a scenario's `[perturb]` values
@@ -204,6 +295,8 @@ pub struct PerturbRanges {
     pub trunk_com_offset_m: f64,
     /// Payload at the trunk's origin (kg).
     pub payload_kg: Range,
+    /// Gyro noise standard deviation (deg/s).
+    pub body_rate_noise_dps: Range,
 }
 
 impl Default for PerturbRanges {
@@ -221,6 +314,7 @@ impl Default for PerturbRanges {
             inertia_scale: [1.0, 1.0],
             trunk_com_offset_m: 0.0,
             payload_kg: [0.0, 0.0],
+            body_rate_noise_dps: [0.0, 0.0],
         }
     }
 }
@@ -260,6 +354,7 @@ impl PerturbRanges {
             ("mass_scale", self.mass_scale),
             ("inertia_scale", self.inertia_scale),
             ("payload_kg", self.payload_kg),
+            ("body_rate_noise_dps", self.body_rate_noise_dps),
         ];
         for (name, r) in ranges {
             if !(r[0].is_finite() && r[1].is_finite() && r[0] <= r[1]) {
@@ -282,6 +377,7 @@ impl PerturbRanges {
                 inertia_scale: self.inertia_scale[end],
                 trunk_com_offset_m: [self.trunk_com_offset_m; 3],
                 payload_kg: self.payload_kg[end],
+                body_rate_noise_dps: self.body_rate_noise_dps[end],
                 seed: 0,
             };
             p.validate(control_hz).map_err(|e| format!("task.{e}"))?;
@@ -342,6 +438,8 @@ impl PerturbRanges {
             trunk_com_offset_m: sym(rng, self.trunk_com_offset_m),
             payload_kg: draw(rng, self.payload_kg),
             seed: rng.random(),
+            // drawn last, so that ranges without it draw what they drew before
+            body_rate_noise_dps: draw(rng, self.body_rate_noise_dps),
         }
     }
 }
@@ -474,6 +572,8 @@ pub struct MdpEnv {
     reward_cfg: RewardConfig,
     stepper: Stepper,
     max_steps: usize,
+    /// The latest normalised action (0 at an episode's start).
+    previous_action: [f32; NUM_JOINTS],
     /// The start and target of the current episode, `[roll, pitch, yaw]` deg.
     pub start_deg: [f64; 3],
     /// The target of the current episode (deg).
@@ -501,6 +601,7 @@ impl MdpEnv {
             target_deg: episode.target.attitude_deg,
             stepper: Stepper::new(sim, episode, reward.clone(), task.decimation),
             max_steps,
+            previous_action: [0.0; NUM_JOINTS],
         })
     }
 
@@ -564,15 +665,16 @@ impl MdpEnv {
         self.start_deg = episode.initial.attitude_deg;
         self.target_deg = episode.target.attitude_deg;
         self.stepper = Stepper::new(sim, episode, self.reward_cfg.clone(), self.task.decimation);
+        self.previous_action = [0.0; NUM_JOINTS];
         Ok(())
     }
 
     /// The observation now: what the sensors report (with the episode's noise).
     pub fn observe(&mut self, out: &mut [f32]) {
-        let encoding = self.task.attitude_encoding;
+        let spec = self.task.observation();
         let goal = *self.stepper.goal();
         let s = self.stepper.sensed();
-        observe(&s.q, &s.qd, &s.attitude, &goal, encoding, out);
+        spec.write(s, &goal, &self.previous_action, out);
     }
 
     /// Applies a normalised action for one policy decision: `decimation` control steps
@@ -580,6 +682,9 @@ impl MdpEnv {
     /// of those steps' rewards, so its scale does not depend on the decimation.
     pub fn step(&mut self, action: &[f32]) -> StepOutcome {
         self.stepper.decide(action_to_targets(&self.robot, action));
+        for (p, a) in self.previous_action.iter_mut().zip(action) {
+            *p = a.clamp(-1.0, 1.0);
+        }
         let mut sum = RewardTerms::default();
         let mut n = 0usize;
         loop {
@@ -680,6 +785,42 @@ mod tests {
     }
 
     #[test]
+    fn the_body_rate_and_the_previous_action_follow_the_attitude_when_asked_for() {
+        let sensed = Sensed {
+            t: 0.0,
+            q: std::array::from_fn(|k| k as f64 * 0.1),
+            qd: std::array::from_fn(|k| -(k as f64)),
+            attitude: UnitQuaternion::identity(),
+            body_rate: nalgebra::Vector3::new(0.1, -0.2, 0.3),
+        };
+        let goal = Goal::from_euler([0.0; 3], false);
+        let previous: [f32; NUM_JOINTS] = std::array::from_fn(|k| k as f32 * 0.25 - 1.0);
+        let plain = ObservationSpec::plain(AttitudeEncoding::Rotation6d);
+        let full = ObservationSpec {
+            body_rate: true,
+            previous_action: true,
+            ..plain
+        };
+        assert_eq!((plain.len(), full.len()), (30, 45));
+        assert!(full.layout().contains("body rate") && full.layout().contains("previous action"));
+        let (mut a, mut b) = (vec![0.0f32; 30], vec![0.0f32; 45]);
+        plain.write(&sensed, &goal, &previous, &mut a);
+        full.write(&sensed, &goal, &previous, &mut b);
+        assert_eq!(&b[..30], &a[..], "the seed's layout first");
+        assert_eq!(&b[30..33], &[0.1, -0.2, 0.3]);
+        // the previous action as it acted: clipped to [-1, 1]
+        let clipped: Vec<f32> = previous.iter().map(|v| v.clamp(-1.0, 1.0)).collect();
+        assert_eq!(&b[33..], &clipped[..]);
+        let only_action = ObservationSpec {
+            previous_action: true,
+            ..plain
+        };
+        let mut c = vec![0.0f32; 42];
+        only_action.write(&sensed, &goal, &previous, &mut c);
+        assert_eq!(&c[30..], &clipped[..]);
+    }
+
+    #[test]
     fn pitch_observation_is_continuous_through_140_degrees() {
         let mut out = vec![0.0f32; 27];
         let mut last: Option<f32> = None;
@@ -727,6 +868,8 @@ mod tests {
             initial_attitude_uniform: false,
             target_free_yaw: false,
             perturb: PerturbRanges::default(),
+            observe_body_rate: false,
+            observe_previous_action: false,
         };
         (sc, task)
     }
@@ -857,7 +1000,11 @@ mod tests {
         task.initial_attitude_uniform = true;
         task.max_body_rate_dps = 10.0;
         task.perturb = PerturbRanges::realistic();
+        task.perturb.body_rate_noise_dps = [0.5, 1.0];
         task.perturb.validate(240.0).unwrap();
+        task.observe_body_rate = true;
+        task.observe_previous_action = true;
+        let spec = task.observation();
         let rc = RewardConfig::default();
         let rng = || rand_chacha::ChaCha8Rng::seed_from_u64(11);
         let (drawn, fidelity) = MdpEnv::draw_episode(&robot, &sc, &task, &mut rng()).unwrap();
@@ -870,7 +1017,7 @@ mod tests {
                     .collect()
             })
             .collect();
-        let mut obs = vec![0.0f32; 27];
+        let mut obs = vec![0.0f32; spec.len()];
         let mut observed = vec![];
         for a in &actions {
             env.observe(&mut obs);
@@ -887,15 +1034,13 @@ mod tests {
         };
         for (k, seen) in observed.iter().enumerate() {
             let s = stepper.sensed().clone();
-            let mut o = vec![0.0f32; 27];
-            observe(
-                &s.q,
-                &s.qd,
-                &s.attitude,
-                stepper.goal(),
-                AttitudeEncoding::Euler,
-                &mut o,
-            );
+            let mut o = vec![0.0f32; spec.len()];
+            let previous = if k == 0 {
+                vec![0.0; 12]
+            } else {
+                replay.actions[k - 1].clone()
+            };
+            spec.write(&s, stepper.goal(), &previous, &mut o);
             assert_eq!(&o, seen, "decision {k} senses the same");
             for _ in 0..4 {
                 stepper.control_step(&mut replay).unwrap();

@@ -43,10 +43,19 @@ pub struct RewardConfig {
     /// positive weight asks for the legs under the body, ready to land.
     #[serde(default)]
     pub stance: f64,
-    /// With a positive value (deg), the landing-ready terms above act in full only near
-    /// the goal: each is multiplied by `exp(-(|e| / gate)^2)`, `|e|` the attitude error,
-    /// so the maneuver is free to move the legs and the landing asks for stillness. 0
-    /// (the default): no gate.
+    /// Times `exp(-(qd_rms / stillness_scale_radps)^2)`, `qd_rms` the joint speeds' rms:
+    /// a positive weight rewards still legs, bounded (at most the weight per step), so
+    /// that, unlike `joint_speed`, it cannot outweigh the attitude terms far from rest.
+    #[serde(default)]
+    pub stillness: f64,
+    /// The joint speed rms (rad/s) at which `stillness` has fallen to 1/e of its weight.
+    #[serde(default = "default_stillness_scale")]
+    pub stillness_scale_radps: f64,
+    /// With a positive value (deg), the rest-state terms above (`joint_speed`, `stance`,
+    /// `stillness`) act in full only near the goal: each is multiplied by
+    /// `exp(-(|e| / gate)^2)`, `|e|` the attitude error, so the maneuver is free to move
+    /// the legs and the landing asks for stillness; `action_rate` and `power`, which
+    /// price the whole maneuver's effort, are never gated. 0 (the default): no gate.
     #[serde(default)]
     pub landing_gate_deg: f64,
 }
@@ -62,9 +71,15 @@ impl Default for RewardConfig {
             action_rate: 0.0,
             power: 0.0,
             stance: 0.0,
+            stillness: 0.0,
+            stillness_scale_radps: default_stillness_scale(),
             landing_gate_deg: 0.0,
         }
     }
+}
+
+fn default_stillness_scale() -> f64 {
+    1.0
 }
 
 impl RewardConfig {
@@ -81,10 +96,15 @@ impl RewardConfig {
             self.action_rate,
             self.power,
             self.stance,
+            self.stillness,
+            self.stillness_scale_radps,
             self.landing_gate_deg,
         ];
         if !all.iter().all(|w| w.is_finite()) {
             return Err("reward: every weight must be finite".into());
+        }
+        if self.stillness_scale_radps <= 0.0 {
+            return Err("reward: stillness_scale_radps must be positive".into());
         }
         if self.landing_gate_deg < 0.0 {
             return Err("reward: landing_gate_deg must be at least 0".into());
@@ -214,8 +234,14 @@ impl RewardState {
             None => 0.0,
         };
         let c = &self.cfg;
-        let joint_speed = if c.joint_speed != 0.0 {
-            c.joint_speed * qd.iter().map(|v| v * v).sum::<f64>() / NUM_JOINTS as f64
+        let mean_sq = if c.joint_speed != 0.0 || c.stillness != 0.0 {
+            qd.iter().map(|v| v * v).sum::<f64>() / NUM_JOINTS as f64
+        } else {
+            0.0
+        };
+        let joint_speed = c.joint_speed * mean_sq;
+        let stillness = if c.stillness != 0.0 {
+            c.stillness * (-mean_sq / (c.stillness_scale_radps * c.stillness_scale_radps)).exp()
         } else {
             0.0
         };
@@ -232,7 +258,7 @@ impl RewardState {
         } else {
             1.0
         };
-        let landing = (joint_speed + power + action_rate + stance) * gate;
+        let landing = (joint_speed + stance + stillness) * gate + power + action_rate;
         RewardTerms {
             attitude: attitude_terms,
             self_collision,
@@ -280,8 +306,8 @@ pub struct RewardTerms {
     pub motor_reversal: f64,
     /// The progress term (0 unless its weight is set).
     pub progress: f64,
-    /// The landing-ready terms together: joint speed, action rate, power and stance (0
-    /// unless their weights are set).
+    /// The landing-ready terms together: joint speed, action rate, power, stance and
+    /// stillness (0 unless their weights are set).
     pub landing: f64,
     /// Their sum.
     pub total: f64,
@@ -502,5 +528,53 @@ mod tests {
             })
             .landing;
         assert!((off - at_goal * (-1.0f64).exp()).abs() < 1e-9, "{off}");
+        // effort terms are never gated
+        let effort = RewardConfig {
+            power: -0.001,
+            action_rate: -0.1,
+            landing_gate_deg: 20.0,
+            ..RewardConfig::default()
+        };
+        let mut e = RewardState::new(effort, Goal::from_euler([0.0; 3], false));
+        let far = attitude::from_euler([0.0, 90f64.to_radians(), 0.0]);
+        let t = e.compute(&RewardInput {
+            attitude: &far,
+            ..input
+        });
+        assert!((t.landing - (-0.001 * 72.0 - 0.1 * 0.5)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn stillness_is_bounded_by_its_weight_and_falls_with_joint_speed() {
+        let tau = [0.0; NUM_JOINTS];
+        let q = UnitQuaternion::identity();
+        let cfg = RewardConfig {
+            stillness: 1.5,
+            stillness_scale_radps: 2.0,
+            ..RewardConfig::default()
+        };
+        let mut r = RewardState::new(cfg, Goal::from_euler([0.0; 3], false));
+        let mut at = |v: f64| {
+            r.compute(&RewardInput {
+                attitude: &q,
+                any_contact: false,
+                tau: &tau,
+                qd: &[v; NUM_JOINTS],
+                feet_under: 0,
+                action_change: 0.0,
+            })
+            .landing
+        };
+        assert!((at(0.0) - 1.5).abs() < 1e-12, "the weight at rest");
+        assert!(
+            (at(2.0) - 1.5 * (-1.0f64).exp()).abs() < 1e-12,
+            "1/e at the scale"
+        );
+        assert!(at(20.0) >= 0.0 && at(20.0) < 1e-12, "never below 0");
+        let bad = RewardConfig {
+            stillness_scale_radps: 0.0,
+            ..RewardConfig::default()
+        };
+        assert!(bad.validate().is_err());
     }
 }

@@ -28,6 +28,8 @@ pub struct Sensed {
     pub qd: [f64; NUM_JOINTS],
     /// Trunk attitude as measured.
     pub attitude: UnitQuaternion<f64>,
+    /// Trunk angular velocity in its own frame (rad/s) as a gyro measures it.
+    pub body_rate: Vector3<f64>,
 }
 
 /// A standard normal draw (Box-Muller), so that noise needs no further dependency.
@@ -56,6 +58,9 @@ pub struct Stepper {
     /// Summed squared change of the latest decision against the one before (rad^2).
     action_change: f64,
     noise: ChaCha8Rng,
+    /// The gyro's noise: a stream of its own, so that the other readings' noise does
+    /// not depend on whether the gyro is noisy.
+    gyro_noise: ChaCha8Rng,
     bias: UnitQuaternion<f64>,
     sensed: Option<(usize, Sensed)>,
     feet: Vec<usize>,
@@ -81,6 +86,11 @@ impl Stepper {
         Self {
             latency: p.latency_steps(scenario.control_hz),
             noise: ChaCha8Rng::seed_from_u64(p.seed),
+            gyro_noise: {
+                let mut r = ChaCha8Rng::seed_from_u64(p.seed);
+                r.set_stream(1);
+                r
+            },
             bias,
             sim,
             goal,
@@ -159,11 +169,19 @@ impl Stepper {
                     *v += p.joint_speed_noise_radps * normal(&mut self.noise);
                 }
             }
+            let mut body_rate = self.sim.body_rate();
+            if p.body_rate_noise_dps > 0.0 {
+                let s = p.body_rate_noise_dps.to_radians();
+                for k in 0..3 {
+                    body_rate[k] += s * normal(&mut self.gyro_noise);
+                }
+            }
             let s = Sensed {
                 t: self.sim.time(),
                 q,
                 qd,
                 attitude: att,
+                body_rate,
             };
             self.sensed = Some((self.tick, s));
         }
@@ -365,6 +383,41 @@ mod tests {
         let seen = b.sensed().attitude;
         let err = b.sim().attitude().inverse() * seen;
         assert!((err.scaled_axis() - Vector3::new(0.0, 2f64.to_radians(), 0.0)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn the_gyro_reads_the_takeoff_tumble_in_body_axes_with_its_noise() {
+        let sc = Scenario::from_toml(
+            "name = \"s\"\nduration_s = 0.2\ncontrol_hz = 240.0\n\
+             [initial]\nattitude_deg = [30.0, 50.0, -20.0]\nbody_rate_dps = [4.0, -6.0, 2.0]\n",
+            "test",
+        )
+        .unwrap();
+        let sim = sc.build_sim(&Robot::a1(), None).unwrap();
+        let mut s = Stepper::new(sim, sc, RewardConfig::default(), 1);
+        let want = Vector3::new(4.0f64, -6.0, 2.0).map(f64::to_radians);
+        let got = s.sensed().body_rate;
+        assert!((got - want).norm() < 1e-6, "{got} against {want}");
+        // noise of its size, and the other readings' streams unchanged by it
+        let run = |p: &str| {
+            let mut s = stepper(p, 1);
+            let mut c = counter();
+            let mut err = vec![];
+            let mut att = vec![];
+            for _ in 0..96 {
+                let sensed = s.sensed().clone();
+                err.extend((sensed.body_rate - s.sim().body_rate()).iter().copied());
+                att.push(sensed.attitude);
+                s.control_step(&mut c).unwrap();
+            }
+            (err, att)
+        };
+        let (e, att) = run("attitude_noise_deg = 1.0\nbody_rate_noise_dps = 3.0\nseed = 4");
+        let rms = (e.iter().map(|x| x * x).sum::<f64>() / e.len() as f64)
+            .sqrt()
+            .to_degrees();
+        assert!((2.4..3.6).contains(&rms), "gyro noise rms {rms} deg/s");
+        assert_eq!(run("attitude_noise_deg = 1.0\nseed = 4").1, att);
     }
 
     #[test]

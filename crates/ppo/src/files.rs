@@ -362,6 +362,7 @@ impl Ppo {
             normalizer: ObsNormalizer::from_parts(mean, var, count),
             rng,
             updates: f.meta_parse("updates")?,
+            actor_frozen: false,
         };
         Ok((ppo, extra))
     }

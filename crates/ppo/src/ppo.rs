@@ -788,6 +788,8 @@ pub struct Ppo {
     /// Draws the minibatch shuffles.
     pub(crate) rng: ChaCha8Rng,
     pub(crate) updates: u64,
+    /// While set, updates train the critic alone (the actor and its log-std are kept).
+    pub(crate) actor_frozen: bool,
 }
 
 /// What one [`Ppo::update`] did; losses are means over its minibatches.
@@ -872,6 +874,7 @@ impl Ppo {
             model,
             rng,
             updates: 0,
+            actor_frozen: false,
             cfg,
         })
     }
@@ -879,29 +882,51 @@ impl Ppo {
     /// Starts from a trained policy (fine-tuning): its actor, log-std and observation
     /// statistics replace the fresh ones; the critic stays fresh. The statistics count
     /// as `obs_count` observations, so new data moves them gradually.
+    ///
+    /// The policy may observe fewer values than this learner when its observation is a
+    /// prefix of this one's (the same network otherwise): the added inputs start with
+    /// zero weights (the policy acts exactly as before) and unit statistics.
     pub fn warm_start(&mut self, policy: &crate::Policy, obs_count: f64) -> Result<(), PpoError> {
         let (actor, critic) = (&self.model.actor, &self.model.critic);
-        if policy.actor_shape() != actor {
+        let theirs = policy.actor_shape();
+        let (n_in, n_new) = (theirs.input(), actor.input());
+        let widened = MlpShape::new(n_new, &theirs.sizes()[1..theirs.layers()], theirs.output());
+        if n_in > n_new || widened != *actor {
             return Err(PpoError::InvalidInput(format!(
                 "the policy's actor is {:?}, this config's {:?}",
-                policy.actor_shape(),
-                actor
+                theirs, actor
             )));
         }
         let mut params = self.model.params.clone();
         let a = actor.n_params();
         let c = critic.n_params();
-        params[..a].copy_from_slice(policy.actor_params());
+        let src = policy.actor_params();
+        // the first layer's weights (out x in, row-major) column by column, the rest as is
+        let hidden = actor.sizes()[1];
+        for o in 0..hidden {
+            params[o * n_new..o * n_new + n_in].copy_from_slice(&src[o * n_in..(o + 1) * n_in]);
+            params[o * n_new + n_in..(o + 1) * n_new].fill(0.0);
+        }
+        params[hidden * n_new..a].copy_from_slice(&src[hidden * n_in..]);
         params[a + c..].copy_from_slice(policy.log_std());
         self.model = ActorCritic::from_params(actor.clone(), critic.clone(), params)?;
         self.adam = Adam::new(self.model.params.len());
         let (mean, var) = policy.obs_stats();
-        self.normalizer = ObsNormalizer::from_parts(
-            mean.iter().map(|&x| x as f64).collect(),
-            var.iter().map(|&x| x as f64).collect(),
-            obs_count.max(1e-4),
-        );
+        let widen = |v: &[f32], fill: f64| -> Vec<f64> {
+            let mut out: Vec<f64> = v.iter().map(|&x| x as f64).collect();
+            out.resize(n_new, fill);
+            out
+        };
+        self.normalizer =
+            ObsNormalizer::from_parts(widen(mean, 0.0), widen(var, 1.0), obs_count.max(1e-4));
         Ok(())
+    }
+
+    /// Freezes the actor (and its log-std and the observation statistics it acts on) or
+    /// lets it learn again: while frozen, an update trains the critic alone, as a
+    /// warm-started actor's fresh critic needs before its advantages mean anything.
+    pub fn set_actor_frozen(&mut self, frozen: bool) {
+        self.actor_frozen = frozen;
     }
 
     /// The config this learner was made with.
@@ -1029,7 +1054,8 @@ impl Ppo {
         progress: f64,
         start: Instant,
     ) -> Result<UpdateStats, PpoError> {
-        if self.cfg.normalize_observations {
+        // a frozen actor keeps the statistics it acts on as well
+        if self.cfg.normalize_observations && !self.actor_frozen {
             self.normalizer.update(&rollout.obs);
         }
         let batch = self.prepare(rollout);
@@ -1044,6 +1070,12 @@ impl Ppo {
             order.shuffle(&mut self.rng);
             for idx in order.chunks(self.cfg.minibatch_size) {
                 let mut eval = self.evaluate_indices(&batch, idx)?;
+                if self.actor_frozen {
+                    let a = self.model.actor.n_params();
+                    let c = self.model.critic.n_params();
+                    eval.gradient[..a].fill(0.0);
+                    eval.gradient[a + c..].fill(0.0);
+                }
                 let norm = clip_grad_norm(&mut eval.gradient, self.cfg.max_grad_norm);
                 if !norm.is_finite() {
                     return Err(PpoError::InvalidInput(format!(
@@ -1053,6 +1085,13 @@ impl Ppo {
                 }
                 let mut params = self.model.params.clone();
                 self.adam.step(&mut params, &eval.gradient, lr);
+                if self.actor_frozen {
+                    // Adam's momentum would move them even without a gradient
+                    let a = self.model.actor.n_params();
+                    let c = self.model.critic.n_params();
+                    params[..a].copy_from_slice(&self.model.params[..a]);
+                    params[a + c..].copy_from_slice(&self.model.params[a + c..]);
+                }
                 self.model.set_params(params)?;
                 policy_loss += eval.policy_loss;
                 value_loss += eval.value_loss;

@@ -937,3 +937,77 @@ fn ppo_learns_to_move_a_point_mass_to_zero() {
     assert!(before < -7.0, "untrained return {before}");
     assert!(after > -2.5, "return {before} -> {after}");
 }
+
+#[test]
+fn a_warm_start_with_added_inputs_acts_as_the_policy_did_until_it_learns() {
+    let dir = tempdir();
+    let path = dir.path().join("policy.safetensors");
+    let mut old = Ppo::new(OBS, ACT, small(), 9).unwrap();
+    old.update(&collect(&old, 4, 40, 0), 0.0).unwrap();
+    old.export_policy(&path, &policy_metadata()).unwrap();
+    let policy = Policy::load(&path).unwrap();
+    // the same network observing two values more
+    let wide = OBS + 2;
+    let mut ppo = Ppo::new(wide, ACT, small(), 1).unwrap();
+    ppo.warm_start(&policy, 1000.0).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let n = 10;
+    let short: Vec<f32> = (0..n * OBS).map(|_| rng.random_range(-5.0..5.0)).collect();
+    let long: Vec<f32> = short
+        .chunks(OBS)
+        .flat_map(|row| {
+            let mut r = row.to_vec();
+            r.extend([rng.random_range(-5.0..5.0), rng.random_range(-5.0..5.0)]);
+            r
+        })
+        .collect();
+    let (a, b) = (
+        policy.act_mean(&short, n).unwrap(),
+        ppo.act_mean(&long, n).unwrap(),
+    );
+    for (x, y) in a.iter().zip(&b) {
+        assert!(
+            (x - y).abs() < 1e-5,
+            "{x} against {y}: the added inputs must start unweighted"
+        );
+    }
+    // fewer inputs than the policy, or another hidden width, is refused
+    assert!(Ppo::new(OBS - 1, ACT, small(), 1)
+        .unwrap()
+        .warm_start(&policy, 1.0)
+        .is_err());
+    let other = PpoConfig {
+        actor_hidden: vec![16, 8],
+        ..small()
+    };
+    assert!(Ppo::new(wide, ACT, other, 1)
+        .unwrap()
+        .warm_start(&policy, 1.0)
+        .is_err());
+}
+
+#[test]
+fn a_frozen_actor_keeps_its_actions_while_the_critic_learns() {
+    let probe: Vec<f32> = (0..3 * OBS)
+        .map(|k| (k as f32 * 0.37).sin() * 3.0)
+        .collect();
+    let mut ppo = Ppo::new(OBS, ACT, small(), 4).unwrap();
+    ppo.update(&collect(&ppo, 4, 40, 0), 0.0).unwrap();
+    ppo.set_actor_frozen(true);
+    let act0 = ppo.act_mean(&probe, 3).unwrap();
+    let (actor0, critic0) = (
+        ppo.model().actor_params().to_vec(),
+        ppo.model().critic_params().to_vec(),
+    );
+    ppo.update(&collect(&ppo, 4, 40, 1), 0.0).unwrap();
+    assert_eq!(bits(&ppo.act_mean(&probe, 3).unwrap()), bits(&act0));
+    assert_eq!(ppo.model().actor_params(), &actor0[..]);
+    assert_ne!(
+        ppo.model().critic_params(),
+        &critic0[..],
+        "the critic learns"
+    );
+    ppo.set_actor_frozen(false);
+    ppo.update(&collect(&ppo, 4, 40, 2), 0.0).unwrap();
+    assert_ne!(bits(&ppo.act_mean(&probe, 3).unwrap()), bits(&act0));
+}

@@ -46,6 +46,9 @@ pub struct Perturbation {
     pub payload_kg: f64,
     /// Seed of the episode's noise stream.
     pub seed: u64,
+    /// White noise (standard deviation per axis, deg/s) on the trunk's body rate that
+    /// the controller sees (a gyro), for controllers that observe it.
+    pub body_rate_noise_dps: f64,
 }
 
 impl Default for Perturbation {
@@ -64,6 +67,7 @@ impl Default for Perturbation {
             trunk_com_offset_m: [0.0; 3],
             payload_kg: 0.0,
             seed: 0,
+            body_rate_noise_dps: 0.0,
         }
     }
 }
@@ -152,6 +156,7 @@ impl Perturbation {
             }
         }
         non_negative("payload_kg", self.payload_kg, 20.0)?;
+        non_negative("body_rate_noise_dps", self.body_rate_noise_dps, 1000.0)?;
         Ok(())
     }
 
@@ -272,6 +277,13 @@ mod tests {
     #[test]
     fn bad_values_are_refused_in_one_line_naming_the_field() {
         let cases: Vec<(Perturbation, &str)> = vec![
+            (
+                Perturbation {
+                    body_rate_noise_dps: -1.0,
+                    ..Default::default()
+                },
+                "body_rate_noise_dps",
+            ),
             (
                 Perturbation {
                     latency_s: -0.01,

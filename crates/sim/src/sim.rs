@@ -521,6 +521,16 @@ impl Sim {
         self.link_pose(0).1
     }
 
+    /// The trunk's angular velocity in its own frame (rad/s): what a gyro on the trunk
+    /// reads.
+    pub fn body_rate(&self) -> Vector3<f64> {
+        let mb = self.mb();
+        let id = self.link_ids[0];
+        let vel = mb.body_jacobian(id) * mb.generalized_velocity();
+        let w = Vector3::new(vel[3] as f64, vel[4] as f64, vel[5] as f64);
+        self.attitude().inverse() * w
+    }
+
     /// The PD torques the drive commands at the current state (N m), clamped.
     pub fn pd_torques(&self) -> [f64; NUM_JOINTS] {
         let q = self.joint_positions();

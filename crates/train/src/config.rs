@@ -42,9 +42,15 @@ pub struct RunConfig {
     pub reward_scale: Option<f64>,
     /// Start from this trained policy (path relative to the config) instead of fresh
     /// weights: its actor, action noise and observation statistics, with a fresh critic
-    /// (fine-tuning; the policy must have this config's network and observation).
+    /// (fine-tuning; the policy must have this config's network, and its observation
+    /// must be this config's or a prefix of it: the added inputs start unweighted).
     #[serde(default)]
     pub init_policy: Option<PathBuf>,
+    /// With `init_policy`: the first this many updates train the fresh critic alone, so
+    /// that the warm-started actor is not moved by advantages of a critic that knows
+    /// nothing yet (0, the default: none).
+    #[serde(default)]
+    pub critic_warmup_updates: u64,
 }
 
 fn default_batch() -> usize {

@@ -4,8 +4,8 @@
 use std::path::Path;
 
 use astrodog_env::{
-    action_to_targets, observation_len, observe, AttitudeEncoding, Controller, ScriptController,
-    Sensed, ZeroPolicy,
+    action_to_targets, AttitudeEncoding, Controller, ObservationSpec, ScriptController, Sensed,
+    ZeroPolicy,
 };
 use astrodog_ppo::Policy;
 use astrodog_sim::{attitude::Goal, Robot, Scenario, Script, JOINT_NAMES, NUM_JOINTS};
@@ -19,10 +19,13 @@ pub struct PolicyController {
     policy: Policy,
     robot: Robot,
     goal: Goal,
-    encoding: AttitudeEncoding,
+    spec: ObservationSpec,
     name: String,
     sample: Option<ChaCha8Rng>,
     obs: Vec<f32>,
+    /// The previous decision's normalised action (0 before the first).
+    previous: [f32; NUM_JOINTS],
+
     /// Control steps per decision (the stepper holds the targets in between).
     decimation: usize,
 }
@@ -61,16 +64,17 @@ impl PolicyController {
                 kind(!planar)
             )));
         }
-        let encoding = c.encoding;
+        let spec = c.spec;
         Ok(Self {
             policy: c.policy,
             decimation: c.decimation,
             robot: robot.clone(),
             goal: scenario.goal(),
-            encoding,
+            spec,
             name: shown,
             sample: None,
-            obs: vec![0.0; observation_len(encoding)],
+            obs: vec![0.0; spec.len()],
+            previous: [0.0; NUM_JOINTS],
         })
     }
 
@@ -103,20 +107,19 @@ impl Controller for PolicyController {
 impl PolicyController {
     /// The policy's targets for a sensed state.
     fn decide(&mut self, sensed: &Sensed) -> [f64; NUM_JOINTS] {
-        observe(
-            &sensed.q,
-            &sensed.qd,
-            &sensed.attitude,
-            &self.goal,
-            self.encoding,
-            &mut self.obs,
-        );
+        self.spec
+            .write(sensed, &self.goal, &self.previous, &mut self.obs);
         let action = match &mut self.sample {
             Some(rng) => self.policy.act_sample(&self.obs, 1, rng),
             None => self.policy.act_mean(&self.obs, 1),
         };
         match action {
-            Ok(a) => action_to_targets(&self.robot, &a),
+            Ok(a) => {
+                for (p, v) in self.previous.iter_mut().zip(&a) {
+                    *p = v.clamp(-1.0, 1.0);
+                }
+                action_to_targets(&self.robot, &a)
+            }
             // a loaded, checked network does not fail on a finite observation; hold still if it does
             Err(_) => self.robot.nominal_pose(),
         }
@@ -190,7 +193,7 @@ pub fn build_controller(
 struct Checked {
     policy: Policy,
     shown: String,
-    encoding: AttitudeEncoding,
+    spec: ObservationSpec,
     control_hz: f64,
     decimation: usize,
     planar: Option<bool>,
@@ -238,12 +241,26 @@ impl Checked {
                 )))
             }
         };
-        if policy.obs_dim() != observation_len(encoding) || policy.act_dim() != NUM_JOINTS {
+        // policies written before these keys existed observe neither
+        let flag = |k: &str| match meta.get(k).map(String::as_str) {
+            None | Some("false") => Ok(false),
+            Some("true") => Ok(true),
+            Some(other) => Err(TrainError::Policy(format!(
+                "policy {shown}: bad {k} {}",
+                one_line(other)
+            ))),
+        };
+        let spec = ObservationSpec {
+            attitude: encoding,
+            body_rate: flag("observe_body_rate")?,
+            previous_action: flag("observe_previous_action")?,
+        };
+        if policy.obs_dim() != spec.len() || policy.act_dim() != NUM_JOINTS {
             return Err(TrainError::Policy(format!(
                 "policy {shown}: network takes {} observations and gives {} actions; the layout needs {} and {NUM_JOINTS}",
                 policy.obs_dim(),
                 policy.act_dim(),
-                observation_len(encoding)
+                spec.len()
             )));
         }
         let control_hz: f64 = get("control_hz")?
@@ -272,7 +289,7 @@ impl Checked {
         Ok(Self {
             policy,
             shown,
-            encoding,
+            spec,
             control_hz,
             decimation,
             planar,

@@ -5,7 +5,7 @@
 
 use std::time::Instant;
 
-use astrodog_env::{observation_len, MdpEnv};
+use astrodog_env::MdpEnv;
 use astrodog_ppo::{Ppo, Rollout};
 use astrodog_sim::{Robot, Scenario, NUM_JOINTS};
 use rand::SeedableRng;
@@ -108,7 +108,7 @@ pub fn collect(
             .collect()
     });
     let parts: Vec<Part> = parts.into_iter().collect::<Result<_, _>>()?;
-    let obs_dim = observation_len(cfg.task.attitude_encoding);
+    let obs_dim = cfg.task.observation().len();
     let mut rollout = Rollout::new(n_envs, steps, obs_dim, NUM_JOINTS);
     let mut stats = RolloutStats::default();
     // interleave the workers' time-major parts into one time-major rollout
@@ -149,7 +149,7 @@ fn run_part(
     steps: usize,
 ) -> Result<Part, TrainError> {
     let n = end - first;
-    let obs_dim = observation_len(cfg.task.attitude_encoding);
+    let obs_dim = cfg.task.observation().len();
     let mut rng = ChaCha8Rng::seed_from_u64(stream_seed(cfg.run.seed, update, worker));
     let mut envs: Vec<MdpEnv> = (first..end)
         .map(|_| MdpEnv::new(robot, scenario, &cfg.task, &cfg.reward, &mut rng))

@@ -7,7 +7,6 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
-use astrodog_env::{observation_layout, observation_len};
 use astrodog_ppo::Ppo;
 use astrodog_sim::{Robot, JOINT_NAMES, NUM_JOINTS};
 use serde::{Deserialize, Serialize};
@@ -200,11 +199,11 @@ pub fn policy_metadata(
     wall_s: f64,
 ) -> BTreeMap<String, String> {
     let cfg = &loaded.config;
-    let enc = cfg.task.attitude_encoding;
-    BTreeMap::from([
-        ("observation_dim".into(), observation_len(enc).to_string()),
-        ("observation_layout".into(), observation_layout(enc)),
-        ("attitude_encoding".into(), enc.name().into()),
+    let obs = cfg.task.observation();
+    let mut meta = BTreeMap::from([
+        ("observation_dim".into(), obs.len().to_string()),
+        ("observation_layout".into(), obs.layout()),
+        ("attitude_encoding".into(), obs.attitude.name().into()),
         ("action_dim".into(), NUM_JOINTS.to_string()),
         ("action_layout".into(), "12 joint targets normalised to the URDF ranges: -1 lower, 0 middle, +1 upper; clipped to [-1, 1]".into()),
         ("joint_names".into(), JOINT_NAMES.join(",")),
@@ -215,7 +214,17 @@ pub fn policy_metadata(
         ("training_config".into(), loaded.text.clone()),
         ("training_steps".into(), steps.to_string()),
         ("training_wall_s".into(), format!("{wall_s:.1}")),
-    ])
+    ]);
+    // written only when set, so that the seed's policies keep their metadata
+    for (key, on) in [
+        ("observe_body_rate", obs.body_rate),
+        ("observe_previous_action", obs.previous_action),
+    ] {
+        if on {
+            meta.insert(key.into(), "true".into());
+        }
+    }
+    meta
 }
 
 /// Trains, calling `on_update` after every update; stops cleanly (checkpoint saved)
@@ -238,7 +247,7 @@ pub fn train(
     std::fs::create_dir_all(&opts.out)
         .map_err(|e| TrainError::Io(format!("cannot create {}: {e}", opts.out.display())))?;
     let ckpt = checkpoint_path(&opts.out);
-    let obs_dim = observation_len(cfg.task.attitude_encoding);
+    let obs_dim = cfg.task.observation().len();
     let (mut ppo, mut progress) = if opts.resume {
         if !ckpt.exists() {
             return Err(TrainError::Checkpoint(format!(
@@ -319,6 +328,9 @@ pub fn train(
             break;
         }
         let t0 = Instant::now();
+        ppo.set_actor_frozen(
+            cfg.run.init_policy.is_some() && progress.update < cfg.run.critic_warmup_updates,
+        );
         let (rollout, stats) = collect(&ppo, robot, &loaded.scenario, cfg, progress.update, &pool)?;
         let frac = (progress.steps as f64 / total as f64).clamp(0.0, 1.0);
         let u = ppo
