@@ -11,12 +11,13 @@
 //
 // Needs: `npm ci --prefix web` and `npm ci --prefix tests/browser` (three, uPlot,
 // playwright-core), /usr/bin/chromium (or CHROMIUM), and an astrodog binary.
-import { spawn, spawnSync } from 'node:child_process';
+import { spawnSync } from 'node:child_process';
 import { existsSync, mkdtempSync, readFileSync, rmSync, writeFileSync } from 'node:fs';
 import { createRequire } from 'node:module';
 import { tmpdir } from 'node:os';
 import path from 'node:path';
 import { fileURLToPath } from 'node:url';
+import { CHROMIUM_ARGS, startServe } from '../tests/browser/serve_process.mjs';
 
 const root = path.resolve(path.dirname(fileURLToPath(import.meta.url)), '..');
 
@@ -78,38 +79,6 @@ function findBin(opts) {
   return bin;
 }
 
-function startServer(bin) {
-  return new Promise((resolve, reject) => {
-    const server = spawn(bin, ['serve', '--addr', '127.0.0.1:0'], { cwd: root, stdio: ['ignore', 'pipe', 'pipe'] });
-    let out = '';
-    const timer = setTimeout(() => reject(new Error(`no address printed by ${bin}: ${out}`)), 60000);
-    server.stdout.on('data', (d) => {
-      out += d;
-      const m = out.match(/open (http:\/\/\S+)/);
-      if (m) {
-        clearTimeout(timer);
-        resolve({ server, url: m[1] });
-      }
-    });
-    server.stderr.on('data', (d) => (out += d));
-    server.on('exit', (code) => reject(new Error(`astrodog serve exited ${code}: ${out.trim()}`)));
-  });
-}
-
-/** Chromium flags shared with tests/browser: software WebGL, nothing in the background. */
-const CHROMIUM_ARGS = [
-  '--headless',
-  '--no-sandbox',
-  '--disable-gpu',
-  '--disable-quic',
-  '--no-first-run',
-  '--disable-background-networking',
-  '--disable-component-update',
-  '--disable-sync',
-  '--enable-unsafe-swiftshader',
-  '--use-angle=swiftshader',
-];
-
 async function main() {
   const opts = parseArgs(process.argv.slice(2));
   let chromium;
@@ -123,7 +92,7 @@ async function main() {
 
   let server = null;
   let url = opts.url;
-  if (!url) ({ server, url } = await startServer(findBin(opts)));
+  if (!url) ({ server, url } = await startServe(findBin(opts), { cwd: root, timeoutMs: 60000 }));
   const userDir = mkdtempSync(path.join(tmpdir(), 'astrodog-video-'));
   let context;
   try {

@@ -2,49 +2,24 @@
 // through playwright-core, trajectory files written by `astrodog run`, and waiting on the
 // page's window.astrodog.state.
 import assert from 'node:assert/strict';
-import { spawn, execFileSync } from 'node:child_process';
+import { execFileSync } from 'node:child_process';
 import { mkdtempSync, rmSync } from 'node:fs';
 import { tmpdir } from 'node:os';
 import path from 'node:path';
 import { fileURLToPath } from 'node:url';
 import { chromium } from 'playwright-core';
+import { CHROMIUM_ARGS, startServe } from './serve_process.mjs';
 
 export const root = path.resolve(path.dirname(fileURLToPath(import.meta.url)), '../..');
 export const bin = process.env.ASTRODOG_BIN || path.join(root, 'target/debug/astrodog');
 export const shotDir = process.env.SCREENSHOT_DIR || path.join(root, 'out/screenshots');
 export const chromiumPath = process.env.CHROMIUM || '/usr/bin/chromium';
 
-export const CHROMIUM_ARGS = [
-  '--headless',
-  '--no-sandbox',
-  '--disable-gpu',
-  '--disable-quic',
-  '--no-first-run',
-  '--disable-background-networking',
-  '--disable-component-update',
-  '--disable-sync',
-  // WebGL through SwiftShader, the software renderer, since there is no GPU
-  '--enable-unsafe-swiftshader',
-  '--use-angle=swiftshader',
-];
+export { CHROMIUM_ARGS };
 
 /** `astrodog serve` with extra arguments; resolves to `{ server, url }`. */
 export function startServer(args = []) {
-  return new Promise((resolve, reject) => {
-    const server = spawn(bin, ['serve', '--addr', '127.0.0.1:0', ...args], { cwd: root, stdio: ['ignore', 'pipe', 'pipe'] });
-    let out = '';
-    const timer = setTimeout(() => reject(new Error(`no address printed by ${bin}: ${out}`)), 30000);
-    server.stdout.on('data', (d) => {
-      out += d;
-      const m = out.match(/open (http:\/\/\S+)/);
-      if (m) {
-        clearTimeout(timer);
-        resolve({ server, url: m[1] });
-      }
-    });
-    server.stderr.on('data', (d) => (out += d));
-    server.on('exit', (code) => reject(new Error(`server exited ${code}: ${out}`)));
-  });
+  return startServe(bin, { cwd: root, args });
 }
 
 /** A trajectory written by `astrodog run` (scenario file stem, policy or script path). */

@@ -4,17 +4,11 @@
 // without simulating again, and saves a screenshot.
 import { test, before, after } from 'node:test';
 import assert from 'node:assert/strict';
-import { spawn } from 'node:child_process';
 import { mkdtempSync, mkdirSync, rmSync } from 'node:fs';
 import { tmpdir } from 'node:os';
 import path from 'node:path';
-import { fileURLToPath } from 'node:url';
 import { chromium } from 'playwright-core';
-
-const root = path.resolve(path.dirname(fileURLToPath(import.meta.url)), '../..');
-const bin = process.env.ASTRODOG_BIN || path.join(root, 'target/debug/astrodog');
-const shotDir = process.env.SCREENSHOT_DIR || path.join(root, 'out/screenshots');
-const chromiumPath = process.env.CHROMIUM || '/usr/bin/chromium';
+import { CHROMIUM_ARGS, chromiumPath, shotDir, startServer } from './lib.mjs';
 
 let server;
 let url;
@@ -22,24 +16,6 @@ let context;
 let page;
 let userDir;
 const pageErrors = [];
-
-function startServer() {
-  return new Promise((resolve, reject) => {
-    server = spawn(bin, ['serve', '--addr', '127.0.0.1:0'], { cwd: root, stdio: ['ignore', 'pipe', 'pipe'] });
-    let out = '';
-    const timer = setTimeout(() => reject(new Error(`no address printed by ${bin}: ${out}`)), 30000);
-    server.stdout.on('data', (d) => {
-      out += d;
-      const m = out.match(/open (http:\/\/\S+)/);
-      if (m) {
-        clearTimeout(timer);
-        resolve(m[1]);
-      }
-    });
-    server.stderr.on('data', (d) => (out += d));
-    server.on('exit', (code) => reject(new Error(`server exited ${code}: ${out}`)));
-  });
-}
 
 const state = () => page.evaluate(() => window.astrodog.state);
 
@@ -55,25 +31,13 @@ async function waitFor(pred, what, timeout = 20000) {
 }
 
 before(async () => {
-  url = await startServer();
+  ({ server, url } = await startServer());
   userDir = mkdtempSync(path.join(tmpdir(), 'astrodog-chromium-'));
   context = await chromium.launchPersistentContext(userDir, {
     executablePath: chromiumPath,
     headless: true,
     viewport: { width: 1600, height: 900 },
-    args: [
-      '--headless',
-      '--no-sandbox',
-      '--disable-gpu',
-      '--disable-quic',
-      '--no-first-run',
-      '--disable-background-networking',
-      '--disable-component-update',
-      '--disable-sync',
-      // WebGL through SwiftShader, the software renderer, since there is no GPU
-      '--enable-unsafe-swiftshader',
-      '--use-angle=swiftshader',
-    ],
+    args: CHROMIUM_ARGS,
   });
   page = context.pages()[0] || (await context.newPage());
   page.on('pageerror', (e) => pageErrors.push(String(e)));
