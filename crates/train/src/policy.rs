@@ -25,7 +25,6 @@ pub struct PolicyController {
     obs: Vec<f32>,
     /// The previous decision's normalised action (0 before the first).
     previous: [f32; NUM_JOINTS],
-
     /// Control steps per decision (the stepper holds the targets in between).
     decimation: usize,
 }
