@@ -65,10 +65,12 @@ test('the Record button saves the replay at the chosen speed as WebM that decode
   assert.equal(info.docType, 'webm');
   assert.ok(info.width > 100 && info.height > 100, `${info.width}x${info.height}`);
   // MediaRecorder is handed one frame per rendered frame and drops frames when the
-  // machine is busy (a third to two thirds kept on these 2 loaded cores), so how many it
-  // keeps is not asserted beyond a few; the frame-exact path is renderVideo, below
+  // machine is busy (a third to two thirds kept on these 2 loaded cores), and may add the
+  // canvas as it stands when recording starts and stops, so how many it keeps is not
+  // asserted beyond a few and about the frames drawn; the frame-exact path is
+  // renderVideo, below
   const drawn = s.lastRecording.framesDrawn;
-  assert.ok(info.frames.length >= 5 && info.frames.length <= drawn, `${info.frames.length} frames in the file of ${drawn} drawn`);
+  assert.ok(info.frames.length >= 5 && info.frames.length <= drawn + 2, `${info.frames.length} frames in the file of ${drawn} drawn`);
   // 1.5 s at 0.5x: at least 3 s of video, in real time (no longer than the recording lasted)
   const lastMs = info.frames[info.frames.length - 1].timestampMs;
   assert.ok(lastMs > 2700 && lastMs <= s.lastRecording.wallMs + 300, `the video lasts the replay at 0.5x: ${lastMs} ms of ${s.lastRecording.wallMs} ms recorded`);
