@@ -13,9 +13,8 @@ mod trajectory;
 
 pub use controller::{Controller, ScriptController, ZeroPolicy};
 pub use mdp::{
-    action_to_targets, observation_layout, observation_len, observe, uniform_rotation,
-    AttitudeEncoding, AttitudeRange, MdpEnv, ObservationSpec, PerturbRanges, Range, StepOutcome,
-    TaskConfig,
+    action_to_targets, observe, uniform_rotation, AttitudeEncoding, AttitudeRange, MdpEnv,
+    ObservationSpec, PerturbRanges, Range, StepOutcome, TaskConfig,
 };
 pub use reward::{attitude_error, RewardConfig, RewardInput, RewardState, RewardTerms};
 pub use runner::{

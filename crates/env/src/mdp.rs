@@ -126,16 +126,6 @@ impl ObservationSpec {
     }
 }
 
-/// Observation length of the seed's layout: q (12), qd (12), then the attitude.
-pub fn observation_len(encoding: AttitudeEncoding) -> usize {
-    ObservationSpec::plain(encoding).len()
-}
-
-/// The seed's observation layout, in words.
-pub fn observation_layout(encoding: AttitudeEncoding) -> String {
-    ObservationSpec::plain(encoding).layout()
-}
-
 /// Writes the seed's observation `[q, qd, attitude relative to the goal]` into the
 /// first values of `out`.
 pub fn observe(
@@ -746,7 +736,7 @@ mod tests {
         let qd: [f64; NUM_JOINTS] = std::array::from_fn(|k| -(k as f64));
         let att = attitude::from_euler([0.0, 0.3, 0.0]);
         let target = attitude::from_euler([0.0, 0.1, 0.0]);
-        let mut out = vec![0.0f32; observation_len(AttitudeEncoding::Euler)];
+        let mut out = vec![0.0f32; ObservationSpec::plain(AttitudeEncoding::Euler).len()];
         observe(
             &q,
             &qd,
@@ -764,7 +754,7 @@ mod tests {
             assert_eq!(out[12 + k], qd[k] as f32);
         }
         assert!(out[24].abs() < 1e-6 && (out[25] - 0.2).abs() < 1e-6 && out[26].abs() < 1e-6);
-        let mut out6 = vec![0.0f32; observation_len(AttitudeEncoding::Rotation6d)];
+        let mut out6 = vec![0.0f32; ObservationSpec::plain(AttitudeEncoding::Rotation6d).len()];
         observe(
             &q,
             &qd,

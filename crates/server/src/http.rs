@@ -103,6 +103,11 @@ async fn static_file(State(app): State<Arc<AppState>>, req: Request) -> Response
     let Some(path) = app.web.resolve(req.uri().path()) else {
         return (StatusCode::NOT_FOUND, "not found\n").into_response();
     };
+    serve_file(path, req).await
+}
+
+/// A resolved file as the answer to `req` (ranges, conditional requests, content type).
+async fn serve_file(path: std::path::PathBuf, req: Request) -> Response {
     match ServeFile::new(path).try_call(req).await {
         Ok(res) => res.map(Body::new),
         Err(e) => (
@@ -175,14 +180,7 @@ async fn trajectory_file(State(app): State<Arc<AppState>>, req: Request) -> Resp
         )
             .into_response();
     };
-    match ServeFile::new(path).try_call(req).await {
-        Ok(res) => res.map(Body::new),
-        Err(e) => (
-            StatusCode::INTERNAL_SERVER_ERROR,
-            format!("cannot read the file: {e}\n"),
-        )
-            .into_response(),
-    }
+    serve_file(path, req).await
 }
 
 async fn no_such_endpoint() -> impl IntoResponse {
