@@ -146,8 +146,9 @@ test('two episodes at once: a translucent second robot, both attitude curves, th
   await page.selectOption('#policy', 'zero');
   s = await waitFor(page, (s) => s.source === 'live' && s.ended && s.mode === 'done', 'the live episode A', 60000);
   s = await state();
-  assert.ok(s.plotPointsB > 1000, `B's curve is plotted beside A's: ${s.plotPointsB}`);
-  assert.ok(s.plotPoints > 1000);
+  // the attitude chart keeps every second of the 1921 frames
+  assert.ok(s.plotPointsB > 900, `B's curve is plotted beside A's: ${s.plotPointsB}`);
+  assert.ok(s.plotPoints > 900);
   assert.ok(Math.abs(s.bT - s.t) < 1e-9, `B is shown at A's time: ${s.bT} vs ${s.t}`);
   assert.ok(s.diff && Math.abs(s.diff[1]) > 20, `the zero policy stays pitched, the trained one levels: ${s.diff}`);
   await page.waitForFunction(() => !document.getElementById('hud-b').hidden && document.getElementById('hud-b-diff-1').textContent !== '–');

@@ -67,7 +67,8 @@ test('the page runs a maneuver live, with plots, 3D view, controls and replay', 
   let s = await waitFor((s) => s.mode === 'live' && s.t > 1.5, 'live frames past 1.5 s');
   // a browser that falls behind (software WebGL on a busy machine) may lose frames
   assert.ok(s.framesReceived + s.droppedInEpisode >= 360, `frames arrive: ${JSON.stringify(s)}`);
-  assert.ok(s.plotPoints > 300, `the attitude plot has the frames: ${s.plotPoints}`);
+  // the attitude chart keeps every second frame and the newest
+  assert.ok(s.plotPoints > 150 && s.plotPoints >= s.framesReceived / 2, `the attitude plot has the frames: ${s.plotPoints} of ${s.framesReceived}`);
   assert.ok(s.plotUpdates > 3, `and redraws: ${s.plotUpdates}`);
   assert.notDeepEqual(s.trunkQuaternion, before.trunkQuaternion, 'the trunk turned in 3D');
   const moving = await canvas.screenshot();

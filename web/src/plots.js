@@ -1,6 +1,6 @@
 // Live plots (uPlot): attitude against time with the target and tolerance band, joint
-// angles and joint torques. Data arrive per frame; the attitude chart redraws at most 10 times a second, the joint
-// charts 5.
+// angles and joint torques. Data arrive per frame (the attitude chart keeps every second, the joint charts every
+// sixth); the attitude chart redraws at most 10 times a second, the joint charts 5.
 import uPlot from 'uplot';
 
 const AXIS = { stroke: '#8391a9', grid: { stroke: '#1c2538', width: 1 }, ticks: { stroke: '#243049', width: 1 } };
@@ -46,10 +46,14 @@ class Chart {
   reset(xmax) {
     this.xmax = xmax;
     this.data = [[], ...Array.from({ length: this.n }, () => [])];
+    this.provisional = false;
     this.plot.setData(this.data);
   }
 
-  push(t, values) {
+  /** A point; a `provisional` one (the newest frame between kept ones) is replaced by the next. */
+  push(t, values, provisional = false) {
+    if (this.provisional) for (const col of this.data) col.pop();
+    this.provisional = provisional;
     this.data[0].push(t);
     for (let i = 0; i < this.n; i++) this.data[i + 1].push(values[i]);
     this.dirty = true;
@@ -159,13 +163,14 @@ export class Plots {
 
   /** One frame, with the compared episode's frame at the same time (or null). */
   push(frame, frameB = null) {
+    // the attitude chart (about 900 pixels wide over the episode) keeps every second
+    // frame, the joint charts (24 curves, a few hundred pixels wide) every sixth; the
+    // newest frame is always drawn, until the next replaces it
+    const i = frame.index ?? frame.seq ?? 0;
     const b = frameB ? frameB.euler_deg : NO_B;
-    this.att.push(frame.t, [frame.euler_deg[0], frame.euler_deg[1], frame.euler_deg[2], b[0], b[1], b[2]]);
-    // the joint charts (24 curves, a few hundred pixels wide) take every third frame
-    if ((frame.index ?? frame.seq ?? 0) % 3 === 0) {
-      this.q.push(frame.t, frame.q);
-      this.tau.push(frame.t, frame.tau);
-    }
+    this.att.push(frame.t, [frame.euler_deg[0], frame.euler_deg[1], frame.euler_deg[2], b[0], b[1], b[2]], i % 2 !== 0);
+    this.q.push(frame.t, frame.q, i % 6 !== 0);
+    this.tau.push(frame.t, frame.tau, i % 6 !== 0);
   }
 
   /** Redraws what changed, at most every 100 ms; returns whether it drew. */

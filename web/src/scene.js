@@ -1,7 +1,9 @@
 // The 3D view: the robot built from /api/robot (URDF primitives), posed from each
-// frame's link_poses; orbit camera, grid, world axes and a target-attitude ghost.
+// frame's link poses (its own, or forward kinematics for live frames); orbit camera,
+// grid, world axes and a target-attitude ghost.
 import * as THREE from 'three';
 import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
+import { posesOf } from './trajectory.js';
 
 const LINK_COLORS = {
   trunk: 0x8fa3c4,
@@ -97,8 +99,11 @@ export class RobotView {
   /** Builds the robot's links from the robot description (visual geometry, else collision). */
   build(desc) {
     this.desc = desc;
-    for (const l of this.links) this.scene.remove(l.group);
-    this.links = this.makeRobot(desc, 1);
+    for (const r of [this.robotA, this.robotB]) if (r) this.scene.remove(r.root);
+    this.robotB = null;
+    this.second = null;
+    this.robotA = this.makeRobot(desc, 1);
+    this.links = this.robotA.links;
     this.setSecond(false);
     // the target ghost: the trunk's outline and axes at the target attitude
     const trunk = desc.links[0];
@@ -126,60 +131,120 @@ export class RobotView {
     this.setTarget([1, 0, 0, 0]);
   }
 
-  /** One robot's link groups; `opacity` < 1 draws it translucent and tinted (the second robot). */
+  /**
+   * One robot: `opacity` < 1 draws it translucent and tinted (the second robot). Every
+   * link's shapes are instances of one BatchedMesh and the first robot's outlines one
+   * line set posed here, so a robot is two draw calls rather than two per link (draw
+   * calls were most of the page's script time). `links[i].group` holds link i's pose.
+   */
   makeRobot(desc, opacity) {
     const second = opacity < 1;
-    return desc.links.map((link) => {
+    const root = new THREE.Group();
+    const parts = desc.links.map((link) => {
+      const geoms = (link.visual.length ? link.visual : link.collision)
+        .map((g) => ({ geometry: shapeGeometry(g.shape), origin: g.origin }))
+        .filter((g) => g.geometry);
+      return { link, geoms };
+    });
+    const all = parts.flatMap((p) => p.geoms);
+    const vertices = all.reduce((n, g) => n + g.geometry.attributes.position.count, 0);
+    const indices = all.reduce((n, g) => n + (g.geometry.index ? g.geometry.index.count : 0), 0);
+    const material = new THREE.MeshStandardMaterial({
+      metalness: 0.25,
+      roughness: 0.55,
+      transparent: second,
+      opacity,
+      depthWrite: !second,
+    });
+    const batched = new THREE.BatchedMesh(all.length, vertices, indices, material);
+    // the instances move every frame: no bounds to keep up to date
+    batched.frustumCulled = false;
+    batched.perObjectFrustumCulled = false;
+    batched.sortObjects = false;
+    if (second) batched.renderOrder = 2;
+    root.add(batched);
+    // outlines: each shape's edges in its link's frame, posed into one buffer
+    const edgeLocal = [];
+    const links = parts.map(({ link, geoms }) => {
       const group = new THREE.Group();
       const color = second ? new THREE.Color(0x7fe0ff) : new THREE.Color(LINK_COLORS[linkKind(link.name)]);
-      const material = new THREE.MeshStandardMaterial({
-        color,
-        metalness: 0.25,
-        roughness: 0.55,
-        transparent: second,
-        opacity,
-        depthWrite: !second,
+      const instances = geoms.map(({ geometry, origin }) => {
+        const local = new THREE.Matrix4().compose(new THREE.Vector3(...origin.xyz), quat(origin.quat_wxyz), new THREE.Vector3(1, 1, 1));
+        const id = batched.addInstance(batched.addGeometry(geometry));
+        batched.setColorAt(id, color);
+        if (!second) {
+          const e = new THREE.EdgesGeometry(geometry, 30).applyMatrix4(local);
+          edgeLocal.push(e.attributes.position.array);
+        }
+        return { id, local };
       });
-      const geoms = link.visual.length ? link.visual : link.collision;
-      for (const g of geoms) {
-        const geometry = shapeGeometry(g.shape);
-        if (!geometry) continue;
-        const mesh = new THREE.Mesh(geometry, material);
-        mesh.position.set(...g.origin.xyz);
-        mesh.quaternion.copy(quat(g.origin.quat_wxyz));
-        if (second) mesh.renderOrder = 2;
-        group.add(mesh);
-        if (second) continue;
-        const edges = new THREE.LineSegments(
-          new THREE.EdgesGeometry(geometry, 30),
-          new THREE.LineBasicMaterial({ color: 0x0b0f17, transparent: true, opacity: 0.35 }),
-        );
-        edges.position.copy(mesh.position);
-        edges.quaternion.copy(mesh.quaternion);
-        group.add(edges);
-      }
+      const edges = second ? null : [edgeLocal.length - geoms.length, edgeLocal.length];
       if (link.parent === null) group.add(new THREE.AxesHelper(second ? 0.16 : 0.22));
-      this.scene.add(group);
-      return { name: link.name, group, material, color };
+      root.add(group);
+      return { name: link.name, group, instances, color, edges, hit: false };
     });
+    let outline = null;
+    if (!second) {
+      const n = edgeLocal.reduce((k, a) => k + a.length, 0);
+      const geometry = new THREE.BufferGeometry();
+      geometry.setAttribute('position', new THREE.BufferAttribute(new Float32Array(n), 3).setUsage(THREE.DynamicDrawUsage));
+      outline = new THREE.LineSegments(geometry, new THREE.LineBasicMaterial({ color: 0x0b0f17, transparent: true, opacity: 0.35 }));
+      outline.frustumCulled = false;
+      root.add(outline);
+    }
+    this.scene.add(root);
+    return { root, links, batched, outline, edgeLocal };
+  }
+
+  /** Puts a robot's links at the frame's poses; `hit` names links drawn as in collision. */
+  placeRobot(robot, poses, hit = null) {
+    const m = new THREE.Matrix4();
+    const out = robot.outline ? robot.outline.geometry.attributes.position : null;
+    let o = 0;
+    poses.forEach((p, i) => {
+      const l = robot.links[i];
+      if (!l) return;
+      l.group.position.set(p[0], p[1], p[2]);
+      l.group.quaternion.set(p[4], p[5], p[6], p[3]);
+      l.group.updateMatrix();
+      for (const inst of l.instances) robot.batched.setMatrixAt(inst.id, m.multiplyMatrices(l.group.matrix, inst.local));
+      const on = !!hit && hit.has(l.name);
+      if (on !== l.hit) {
+        l.hit = on;
+        for (const inst of l.instances) robot.batched.setColorAt(inst.id, on ? HIT : l.color);
+      }
+      if (out && l.edges) {
+        const e = l.group.matrix.elements;
+        for (let k = l.edges[0]; k < l.edges[1]; k++) {
+          const src = robot.edgeLocal[k];
+          for (let j = 0; j < src.length; j += 3) {
+            const x = src[j];
+            const y = src[j + 1];
+            const z = src[j + 2];
+            out.array[o++] = e[0] * x + e[4] * y + e[8] * z + e[12];
+            out.array[o++] = e[1] * x + e[5] * y + e[9] * z + e[13];
+            out.array[o++] = e[2] * x + e[6] * y + e[10] * z + e[14];
+          }
+        }
+      }
+    });
+    if (out) out.needsUpdate = true;
   }
 
   /** Shows or hides the second, translucent robot (built on first use). */
   setSecond(on) {
-    if (on && !this.second && this.desc) this.second = this.makeRobot(this.desc, 0.38);
-    for (const l of this.second || []) l.group.visible = on;
-    this.secondShown = !!(on && this.second);
+    if (on && !this.robotB && this.desc) {
+      this.robotB = this.makeRobot(this.desc, 0.38);
+      this.second = this.robotB.links;
+    }
+    if (this.robotB) this.robotB.root.visible = on;
+    this.secondShown = !!(on && this.robotB);
   }
 
   /** Poses the second robot from a frame of the compared episode. */
   poseSecond(frame) {
     if (!this.secondShown || !frame) return;
-    frame.link_poses.forEach((p, i) => {
-      const l = this.second[i];
-      if (!l) return;
-      l.group.position.set(p[0], p[1], p[2]);
-      l.group.quaternion.set(p[4], p[5], p[6], p[3]);
-    });
+    this.placeRobot(this.robotB, posesOf(this.desc, frame));
   }
 
   /** Target attitude as the server computes it from the scenario, `[w, x, y, z]`. */
@@ -192,16 +257,9 @@ export class RobotView {
     const hit = new Set();
     this.highlighted = hit;
     for (const pair of frame.self_collisions || []) for (const n of pair) hit.add(n);
-    frame.link_poses.forEach((p, i) => {
-      const l = this.links[i];
-      if (!l) return;
-      l.group.position.set(p[0], p[1], p[2]);
-      l.group.quaternion.set(p[4], p[5], p[6], p[3]);
-      const on = hit.has(l.name);
-      l.material.color.copy(on ? HIT : l.color);
-      l.material.emissive.set(on ? 0x66101f : 0x000000);
-    });
-    const base = frame.link_poses[0];
+    const poses = posesOf(this.desc, frame);
+    this.placeRobot(this.robotA, poses, hit);
+    const base = poses[0];
     if (this.ghost && base) this.ghost.position.set(base[0], base[1], base[2]);
     if (this.follow && base) {
       // keep the camera's offset from the trunk while the robot falls

@@ -25,6 +25,11 @@ export function connect(handlers, onClose) {
     } catch {
       return;
     }
+    // frames come in batches (one message per 16 ms at most), each a frame message
+    if (msg.type === 'frames') {
+      for (const f of msg.frames) handlers.frame(f);
+      return;
+    }
     const h = handlers[msg.type];
     if (h) h(msg);
   };

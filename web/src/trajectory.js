@@ -94,6 +94,15 @@ export function linkPoses(robot, basePos, baseQuat, q) {
   });
 }
 
+/**
+ * A frame's link poses: its own `link_poses`, or (live frames, which the server sends
+ * without them) forward kinematics, computed once when the frame is first drawn.
+ */
+export function posesOf(robot, f) {
+  if (!f.link_poses) f.link_poses = linkPoses(robot, f.base_pos, f.quat_wxyz, f.q);
+  return f.link_poses;
+}
+
 // ---------- files ----------
 /** The fields every frame must carry, with their lengths (0: a number). */
 const FRAME_FIELDS = [

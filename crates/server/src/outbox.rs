@@ -145,6 +145,19 @@ impl Outbox {
         self.notify.notify_one();
     }
 
+    /// The frames at the head of the queue, at most `max`, without waiting.
+    pub fn take_frames(&self, max: usize) -> Vec<(String, Instant)> {
+        let mut g = self.lock();
+        let mut out = Vec::new();
+        while out.len() < max && matches!(g.queue.front(), Some(Outgoing::Frame { .. })) {
+            if let Some(Outgoing::Frame { text, produced }) = g.queue.pop_front() {
+                g.frames -= 1;
+                out.push((text, produced));
+            }
+        }
+        out
+    }
+
     /// The next message, waiting for one; None once closed and drained.
     pub async fn pop(&self) -> Option<Outgoing> {
         loop {
@@ -197,6 +210,23 @@ mod tests {
             seen.push(text(m));
         }
         assert_eq!(seen, ["start", "f3", "f4", "end"]);
+    }
+
+    #[tokio::test]
+    async fn take_frames_stops_at_a_control_message_and_at_the_limit() {
+        let o = Outbox::new(8, Arc::new(Stats::default()));
+        o.begin_episode(1);
+        for i in 0..3 {
+            o.push_frame(1, format!("f{i}"), Instant::now());
+        }
+        o.push_control("end".into());
+        o.push_frame(1, "f3".into(), Instant::now());
+        let texts = |v: Vec<(String, Instant)>| v.into_iter().map(|f| f.0).collect::<Vec<_>>();
+        assert_eq!(texts(o.take_frames(2)), ["f0", "f1"]);
+        assert_eq!(texts(o.take_frames(8)), ["f2"]);
+        assert!(o.take_frames(8).is_empty(), "the control message is next");
+        assert_eq!(text(o.pop().await.unwrap()), "end");
+        assert_eq!(texts(o.take_frames(8)), ["f3"]);
     }
 
     #[tokio::test]

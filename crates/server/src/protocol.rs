@@ -219,9 +219,18 @@ pub struct EpisodeInfo {
     pub paused: bool,
 }
 
+/// Significant digits of the numbers in a frame message: 1e-7 relative, far below what a
+/// view resolves, and less than half the text of a number written in full.
+pub const FRAME_DIGITS: i32 = 7;
+
 /// A frame message: `{"type":"frame","episode":E,"seq":N,"attitude_error_deg":[..],
-/// "frame":{...}}`, the frame being the trajectory file's (DESIGN.md's contract) and the
-/// error the runner's per-axis attitude error against the target.
+/// "frame":{...}}`, the frame being the trajectory file's (DESIGN.md's contract) without
+/// `link_poses` (the page poses the links by forward kinematics from `base_pos`,
+/// `quat_wxyz` and `q`), its numbers, `t` excepted, to [`FRAME_DIGITS`] significant digits,
+/// and the error the runner's per-axis attitude error against the target. A live
+/// episode's frames are most of what the page parses: the message is a third of the
+/// file's frame. The socket writer sends them in batches (`{"type":"frames",
+/// "frames":[...]}`, see the session's `write_loop`).
 pub fn frame_message(
     episode: u64,
     seq: u64,
@@ -229,16 +238,71 @@ pub fn frame_message(
     record: &FrameRecord<'_>,
 ) -> String {
     // serde_json writes a non-finite number as null, so the message stays JSON
-    let body = serde_json::to_string(record).unwrap_or_else(|_| "null".into());
-    let err = serde_json::to_string(&attitude_error_deg).unwrap_or_else(|_| "null".into());
+    let mut body = serde_json::to_value(record).unwrap_or(serde_json::Value::Null);
+    if let Some(map) = body.as_object_mut() {
+        map.remove("link_poses");
+        for (key, v) in map.iter_mut() {
+            if key != "t" {
+                round_numbers(v);
+            }
+        }
+    }
+    let mut err = serde_json::to_value(attitude_error_deg).unwrap_or(serde_json::Value::Null);
+    round_numbers(&mut err);
     format!(
         r#"{{"type":"frame","episode":{episode},"seq":{seq},"attitude_error_deg":{err},"frame":{body}}}"#
     )
 }
 
+/// `x` to [`FRAME_DIGITS`] significant digits (the nearest double to the decimal, which
+/// serde_json then writes in as few digits); zero, non-finite and extreme values as they are.
+fn round_sig(x: f64) -> f64 {
+    if x == 0.0 || !x.is_finite() {
+        return x;
+    }
+    let k = FRAME_DIGITS - 1 - x.abs().log10().floor() as i32;
+    // 10^k is exact as a double for 0 <= k <= 22, so the quotient is correctly rounded
+    match k {
+        0..=22 => (x * 10f64.powi(k)).round() / 10f64.powi(k),
+        -22..=-1 => (x / 10f64.powi(-k)).round() * 10f64.powi(-k),
+        _ => x,
+    }
+}
+
+fn round_numbers(v: &mut serde_json::Value) {
+    match v {
+        serde_json::Value::Number(n) => {
+            if let Some(x) = n.as_f64().filter(|_| n.is_f64()) {
+                if let Some(r) = serde_json::Number::from_f64(round_sig(x)) {
+                    *n = r;
+                }
+            }
+        }
+        serde_json::Value::Array(a) => a.iter_mut().for_each(round_numbers),
+        serde_json::Value::Object(m) => m.values_mut().for_each(round_numbers),
+        _ => {}
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn frame_numbers_keep_seven_significant_digits_and_write_short() {
+        for (x, want) in [
+            (0.123_456_789_012_f64, "0.1234568"),
+            (-140.000_000_123_4, "-140.0"),
+            (1.234_567_89e-9, "1.234568e-9"),
+            (12_345_678.9, "12345680.0"),
+            (0.0, "0.0"),
+        ] {
+            let r = round_sig(x);
+            assert_eq!(serde_json::to_string(&r).unwrap(), want, "{x}");
+            assert!((r - x).abs() <= 5e-7 * x.abs(), "{x} -> {r}");
+        }
+        assert!(round_sig(f64::NAN).is_nan());
+    }
 
     #[test]
     fn malformed_json_and_unknown_messages_get_different_codes() {

@@ -269,31 +269,53 @@ fn revalidate(sc: Scenario) -> Result<Scenario, ClientError> {
     })
 }
 
+/// Frame messages are gathered into one `frames` message at most this often: a live
+/// episode at 10x makes 2,400 frames a second, and the page's cost is per message.
+pub const FRAME_BATCH_INTERVAL: Duration = Duration::from_millis(16);
+/// Frames in one `frames` message at most.
+pub const FRAME_BATCH_MAX: usize = 256;
+
 /// Writes the outbox to the socket until it closes or a write stalls for too long.
+/// Frames go out as `{"type":"frames","frames":[frame message, ...]}`: those queued
+/// one after another, at most one such message per [`FRAME_BATCH_INTERVAL`].
 async fn write_loop(
     mut tx: futures_util::stream::SplitSink<WebSocket, Message>,
     outbox: Arc<Outbox>,
     app: Arc<AppState>,
 ) {
     let timeout = app.limits.send_timeout;
+    let mut next_batch = tokio::time::Instant::now();
     while let Some(m) = outbox.pop().await {
-        let (msg, produced, last) = match m {
-            Outgoing::Frame { text, produced } => {
-                (Message::Text(text.into()), Some(produced), false)
+        let mut produced = Vec::new();
+        let (msg, last) = match m {
+            Outgoing::Frame { text, produced: p } => {
+                // let the frames of the next few milliseconds join this one
+                tokio::time::sleep_until(next_batch).await;
+                next_batch = tokio::time::Instant::now() + FRAME_BATCH_INTERVAL;
+                let mut body = String::with_capacity(text.len() * 8);
+                body.push_str(r#"{"type":"frames","frames":["#);
+                body.push_str(&text);
+                produced.push(p);
+                for (text, p) in outbox.take_frames(FRAME_BATCH_MAX - 1) {
+                    body.push(',');
+                    body.push_str(&text);
+                    produced.push(p);
+                }
+                body.push_str("]}");
+                (Message::Text(body.into()), false)
             }
-            Outgoing::Control(text) => (Message::Text(text.into()), None, false),
+            Outgoing::Control(text) => (Message::Text(text.into()), false),
             Outgoing::Close(code, reason) => (
                 Message::Close(Some(CloseFrame {
                     code,
                     reason: reason.into(),
                 })),
-                None,
                 true,
             ),
         };
         match tokio::time::timeout(timeout, tx.send(msg)).await {
             Ok(Ok(())) => {
-                if let Some(p) = produced {
+                for p in produced {
                     app.stats.frame_sent(p.elapsed());
                 }
             }

@@ -22,9 +22,15 @@ async fn next_frame(v: &mut Viewer) -> Value {
     }
 }
 
-/// Sim time over wall time between frames received over `secs`; every step arrives.
+/// Sim time over wall time between frames received over `secs`, after 0.2 s for a
+/// speed change to reach the frames (those already sent went at the old speed; frames
+/// arrive in batches of up to 16 ms); every step arrives.
 async fn rate(v: &mut Viewer, secs: f64, dt: f64) -> f64 {
-    let first = next_frame(v).await;
+    let settle = Instant::now();
+    let mut first = next_frame(v).await;
+    while settle.elapsed().as_secs_f64() < 0.2 {
+        first = next_frame(v).await;
+    }
     let t0 = Instant::now();
     let mut last = first.clone();
     while t0.elapsed().as_secs_f64() < secs {

@@ -74,9 +74,10 @@ async fn frames_arrive_in_order_with_the_contract_fields_then_the_summary() {
         }
         assert!(f["self_collisions"].is_array());
         assert!(f["reward"]["total"].is_number());
-        let poses = f["link_poses"].as_array().unwrap();
-        assert_eq!(poses.len(), links);
-        assert!(poses.iter().all(|p| p.as_array().unwrap().len() == 7));
+        assert!(
+            f.get("link_poses").is_none(),
+            "the page poses the {links} links by kinematics"
+        );
         assert_eq!(m["attitude_error_deg"].as_array().map(|a| a.len()), Some(3));
         if seq == 0 {
             let err = m["attitude_error_deg"][1].as_f64().unwrap();
@@ -345,7 +346,25 @@ async fn a_new_start_ends_the_viewers_previous_episode() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_slow_viewer_loses_frames_but_stalls_neither_its_simulation_nor_others() {
-    let addr = start().await;
+    // the repository's scenarios and a long one: its frames (9,601) must be more than the
+    // loopback's socket buffers hold, so that the slow viewer's queue overflows
+    let dir = std::env::temp_dir().join(format!("astrodog-slow-viewer-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for e in std::fs::read_dir(common::repo().join("tests/scenarios")).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_some_and(|x| x == "toml") {
+            std::fs::copy(&p, dir.join(p.file_name().unwrap())).unwrap();
+        }
+    }
+    let zero_g = std::fs::read_to_string(dir.join("zero_g.toml")).unwrap();
+    let long = zero_g
+        .replace("name = \"zero_g\"", "name = \"long\"")
+        .replace("duration_s = 8.0", "duration_s = 40.0");
+    assert_ne!(long, zero_g);
+    std::fs::write(dir.join("long.toml"), long).unwrap();
+    let mut cfg = common::config();
+    cfg.scenarios_dir = dir.clone();
+    let addr = common::start_with(cfg).await;
     // a viewer with a tiny receive window that never reads
     let sock = tokio::net::TcpSocket::new_v4().unwrap();
     sock.set_recv_buffer_size(4096).unwrap();
@@ -356,7 +375,7 @@ async fn a_slow_viewer_loses_frames_but_stalls_neither_its_simulation_nor_others
     )
     .await
     .unwrap();
-    let start = json!({"type": "start", "scenario": "airbearing", "speed": 10}).to_string();
+    let start = json!({"type": "start", "scenario": "long", "speed": 10}).to_string();
     slow.send(tokio_tungstenite::tungstenite::Message::text(start))
         .await
         .unwrap();
@@ -376,7 +395,7 @@ async fn a_slow_viewer_loses_frames_but_stalls_neither_its_simulation_nor_others
     let s = common::stats(addr).await;
     assert!(s["frames_dropped"].as_u64().unwrap() > 0, "{s}");
     // now it reads: a gap-tolerant, ordered stream and an end that counts the drops
-    let mut slow = Viewer { ws: slow };
+    let mut slow = Viewer::from_ws(slow);
     let mut last = None;
     let end = loop {
         let m = slow.recv().await;
@@ -391,7 +410,8 @@ async fn a_slow_viewer_loses_frames_but_stalls_neither_its_simulation_nor_others
         }
     };
     assert!(end["dropped"].as_u64().unwrap() > 0, "{end}");
-    assert_eq!(last, Some(2160), "the newest frames are kept");
+    assert_eq!(last, Some(9600), "the newest frames are kept");
+    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -402,7 +422,7 @@ async fn a_viewer_over_the_limit_is_told_the_server_is_busy() {
     let (ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/ws"))
         .await
         .unwrap();
-    let mut c = Viewer { ws };
+    let mut c = Viewer::from_ws(ws);
     let m = c.recv().await;
     assert_eq!(m["code"], "busy", "{m}");
     assert_eq!(c.recv().await["code"], 1013, "try again later");

@@ -97,17 +97,27 @@ pub type Ws = WebSocketStream<MaybeTlsStream<TcpStream>>;
 /// A viewer on the WebSocket.
 pub struct Viewer {
     pub ws: Ws,
+    /// Frame messages of a `frames` batch not yet returned.
+    pending: std::collections::VecDeque<Value>,
 }
 
 pub const RECV_TIMEOUT: Duration = Duration::from_secs(20);
 
 impl Viewer {
+    /// A viewer over a socket opened by the caller (nothing read yet).
+    pub fn from_ws(ws: Ws) -> Self {
+        Self {
+            ws,
+            pending: Default::default(),
+        }
+    }
+
     /// Connects and reads the `hello`.
     pub async fn connect(addr: SocketAddr) -> Self {
         let (ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/ws"))
             .await
             .expect("websocket connects");
-        let mut v = Self { ws };
+        let mut v = Self::from_ws(ws);
         let hello = v.recv().await;
         assert_eq!(hello["type"], "hello", "{hello}");
         v
@@ -128,8 +138,26 @@ impl Viewer {
             .expect("a message in time")
     }
 
-    /// The next JSON message within `t`, or None.
+    /// The next JSON message within `t`, or None; the frame messages of a `frames`
+    /// batch one by one, as if each came on its own.
     pub async fn try_recv(&mut self, t: Duration) -> Option<Value> {
+        if let Some(m) = self.pending.pop_front() {
+            return Some(m);
+        }
+        let m = self.try_recv_message(t).await?;
+        if m["type"] != "frames" {
+            return Some(m);
+        }
+        let batch = m["frames"]
+            .as_array()
+            .expect("a frames batch holds an array");
+        assert!(!batch.is_empty(), "a frames batch is never empty");
+        self.pending.extend(batch.iter().cloned());
+        self.pending.pop_front()
+    }
+
+    /// The next WebSocket message as sent, within `t`, or None.
+    pub async fn try_recv_message(&mut self, t: Duration) -> Option<Value> {
         loop {
             let m = match tokio::time::timeout(t, self.ws.next()).await {
                 Err(_) => return None,
