@@ -1,15 +1,25 @@
 #!/usr/bin/env bash
-# Every test: the Rust workspace (unit, scenario, CLI and server tests), then the
-# browser test of `astrodog serve`. Installs nothing by hand: what the tests need is
+# Every test: the Rust workspace (unit, scenario, CLI and server tests), the Python
+# package (python/, built with maturin into a virtual environment under target/), then
+# the browser test of `astrodog serve`. Installs nothing by hand: what the tests need is
 # installed here (Debian's chromium when /usr/bin/chromium is missing, and the npm
 # packages of web/ and tests/browser/ from their lock files).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo test --workspace --features astrodog/record
+target="$(pwd)/${CARGO_TARGET_DIR:-target}"
+case "${CARGO_TARGET_DIR:-}" in /*) target="$CARGO_TARGET_DIR" ;; esac
+
+# the Python package, as `pip install ./python` builds it but in the dev profile, so that
+# it reuses the crates cargo test has just compiled (every dependency and the simulator
+# crates are at opt-level 3 there too)
+python3 -m venv "$target/pyvenv"
+"$target/pyvenv/bin/pip" install -q --disable-pip-version-check --upgrade pip
+MATURIN_PEP517_ARGS="--profile dev" "$target/pyvenv/bin/pip" install -q --disable-pip-version-check "./python[test]"
+"$target/pyvenv/bin/python" -m pytest -q python/tests
 
 # the browser test drives the debug binary that cargo test has just built
-bin="$(pwd)/${CARGO_TARGET_DIR:-target}/debug/astrodog"
-case "${CARGO_TARGET_DIR:-}" in /*) bin="$CARGO_TARGET_DIR/debug/astrodog" ;; esac
+bin="$target/debug/astrodog"
 if [ ! -x /usr/bin/chromium ]; then
   sudo=""
   [ "$(id -u)" -eq 0 ] || sudo="sudo"

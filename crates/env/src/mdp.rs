@@ -100,6 +100,41 @@ impl ObservationSpec {
         s
     }
 
+    /// Bounds `(low, high)` of every value, wide enough for anything the stepper
+    /// senses: joint angles within their limits and joint speeds within the URDF's
+    /// speed limit (both widened by half a radian, and radian a second, for sensor
+    /// noise), attitude values within +-pi (Euler) or +-1 (rotation matrix columns), a
+    /// gyro within +-100 rad/s, previous actions within +-1. For spaces of RL
+    /// libraries (Gymnasium's `Box`).
+    pub fn bounds(&self, robot: &Robot) -> (Vec<f32>, Vec<f32>) {
+        let mut lo = Vec::with_capacity(self.len());
+        let mut hi = Vec::with_capacity(self.len());
+        for l in &robot.limits {
+            lo.push((l.lower - 0.5) as f32);
+            hi.push((l.upper + 0.5) as f32);
+        }
+        for l in &robot.limits {
+            lo.push(-(l.velocity + 1.0) as f32);
+            hi.push((l.velocity + 1.0) as f32);
+        }
+        let att = match self.attitude {
+            AttitudeEncoding::Euler => std::f32::consts::PI,
+            AttitudeEncoding::Rotation6d => 1.0,
+        };
+        let mut push = |n: usize, b: f32| {
+            lo.extend(std::iter::repeat_n(-b, n));
+            hi.extend(std::iter::repeat_n(b, n));
+        };
+        push(self.attitude.len(), att);
+        if self.body_rate {
+            push(3, 100.0);
+        }
+        if self.previous_action {
+            push(NUM_JOINTS, 1.0);
+        }
+        (lo, hi)
+    }
+
     /// Writes the observation of a sensed state into `out` (`previous` is the previous
     /// normalised action, read only when the spec observes it).
     pub fn write(&self, sensed: &Sensed, goal: &Goal, previous: &[f32], out: &mut [f32]) {

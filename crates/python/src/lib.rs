@@ -1,0 +1,829 @@
+//! `astrodog._astrodog`: astrodog's MDP and runner for Python, through PyO3.
+//!
+//! - [`Env`]: one environment of a training config's task ([`MdpEnv`], the trainer's
+//!   own), seeded like the trainer (`ChaCha8Rng::seed_from_u64`).
+//! - [`VecEnv`]: N of them stepped in one call on a rayon pool with the GIL released,
+//!   each with its own random stream, so a seeded run does not depend on the thread
+//!   count; finished episodes reset in the same step (their last observation is
+//!   returned beside the new one).
+//! - [`run`]: one episode through the one runner ([`run_stepper`]), driven by a
+//!   policy file, a script, the zero policy or a Python callable; optionally written as
+//!   DESIGN.md's trajectory JSON.
+//! - [`reference_rollout`]: the Rust env stepped in a Rust loop, the yardstick of the
+//!   package's bit-for-bit test.
+//!
+//! `python/astrodog/` wraps these in `gymnasium.Env` and `gymnasium.vector.VectorEnv`.
+//! Errors are raised as `astrodog.AstrodogError` with the CLI's one-line message.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use astrodog_env::{
+    run_stepper, Controller, EpisodeSummary, FrameSink, MdpEnv, RewardConfig, RewardTerms, Sensed,
+    StepRecord, Stepper, TaskConfig, TrajectoryWriter,
+};
+use astrodog_sim::{Fidelity, Robot, Scenario, Sim, JOINT_NAMES, NUM_JOINTS};
+use astrodog_train::{build_controller, ControllerSpec, TrainConfig};
+use numpy::{
+    PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods,
+};
+use pyo3::create_exception;
+use pyo3::exceptions::{PyException, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+
+create_exception!(
+    _astrodog,
+    AstrodogError,
+    PyException,
+    "What astrodog refused or could not do, in the CLI's one-line words."
+);
+
+fn err(e: impl std::fmt::Display) -> PyErr {
+    AstrodogError::new_err(astrodog_sim::one_line(&e.to_string()))
+}
+
+/// The robot: a URDF file, or the shipped A1 (`urdf/a1.urdf`, built in).
+fn load_robot(urdf: Option<&Path>) -> PyResult<Robot> {
+    match urdf {
+        Some(p) => Robot::from_file(p).map_err(err),
+        None => Ok(Robot::a1()),
+    }
+}
+
+/// A training config's task: what every environment of it shares.
+struct Task {
+    robot: Robot,
+    scenario: Scenario,
+    task: TaskConfig,
+    reward: RewardConfig,
+    obs_len: usize,
+    max_steps: usize,
+    text: String,
+}
+
+impl Task {
+    fn load(config: &Path, urdf: Option<&Path>) -> PyResult<Arc<Self>> {
+        let loaded = TrainConfig::load(config).map_err(err)?;
+        let robot = load_robot(urdf)?;
+        let task = loaded.config.task;
+        Ok(Arc::new(Self {
+            obs_len: task.observation().len(),
+            max_steps: loaded.scenario.num_steps().min(task.max_steps),
+            robot,
+            scenario: loaded.scenario,
+            reward: loaded.config.reward,
+            task,
+            text: loaded.text,
+        }))
+    }
+
+    fn env(&self, rng: &mut ChaCha8Rng) -> PyResult<MdpEnv> {
+        MdpEnv::new(&self.robot, &self.scenario, &self.task, &self.reward, rng).map_err(err)
+    }
+
+    /// Decisions per second.
+    fn decision_hz(&self) -> f64 {
+        self.scenario.control_hz / self.task.decimation.max(1) as f64
+    }
+}
+
+fn check_action(a: &[f32]) -> PyResult<()> {
+    if a.len() != NUM_JOINTS {
+        return Err(PyValueError::new_err(format!(
+            "an action has {NUM_JOINTS} values (one per joint), got {}",
+            a.len()
+        )));
+    }
+    if let Some(k) = a.iter().position(|v| !v.is_finite()) {
+        return Err(PyValueError::new_err(format!(
+            "action value {k} ({}) is not finite",
+            JOINT_NAMES[k]
+        )));
+    }
+    Ok(())
+}
+
+/// The reward terms as a dict of floats (the names of a trajectory's `reward`).
+fn terms_dict<'py>(py: Python<'py>, r: &RewardTerms) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    for (k, v) in r.to_map() {
+        d.set_item(k, v)?;
+    }
+    Ok(d)
+}
+
+/// One step's outcome of one environment, as `info` reports it.
+#[derive(Clone, Copy, Default)]
+struct Outcome {
+    reward: RewardTerms,
+    terminated: bool,
+    truncated: bool,
+    attitude_error_deg: [f64; 3],
+    self_collision: bool,
+    t: f64,
+}
+
+fn step_env(env: &mut MdpEnv, action: &[f32]) -> Outcome {
+    let out = env.step(action);
+    Outcome {
+        reward: out.reward,
+        // a physics blow-up ends the episode in a state no policy can act from
+        terminated: out.blew_up,
+        truncated: out.truncated,
+        attitude_error_deg: env.attitude_error_deg(),
+        self_collision: !env.sim().self_contacts().is_empty(),
+        t: env.sim().time(),
+    }
+}
+
+fn info_dict<'py>(py: Python<'py>, o: &Outcome) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item(
+        "attitude_error_deg",
+        PyArray1::from_slice(py, &o.attitude_error_deg),
+    )?;
+    d.set_item("reward_terms", terms_dict(py, &o.reward)?)?;
+    d.set_item("self_collision", o.self_collision)?;
+    d.set_item("blew_up", o.terminated)?;
+    d.set_item("t", o.t)?;
+    Ok(d)
+}
+
+/// One environment of a training config's task: reset draws an episode (start,
+/// target, joints, tumble, perturbation) from the environment's random stream, step
+/// applies one normalised action for one decision (`decimation` control steps).
+#[pyclass(module = "astrodog._astrodog")]
+pub struct Env {
+    task: Arc<Task>,
+    env: Option<MdpEnv>,
+    rng: ChaCha8Rng,
+}
+
+#[pymethods]
+impl Env {
+    /// An environment of the training config `config` (`urdf`: another robot file).
+    #[new]
+    #[pyo3(signature = (config, urdf = None))]
+    fn new(config: PathBuf, urdf: Option<PathBuf>) -> PyResult<Self> {
+        Ok(Self {
+            task: Task::load(&config, urdf.as_deref())?,
+            env: None,
+            rng: ChaCha8Rng::seed_from_u64(rand::random()),
+        })
+    }
+
+    /// Starts an episode: with `seed`, a new random stream seeded as the trainer seeds
+    /// its own; without, the next episode of the current stream. Returns the
+    /// observation and an info dict.
+    #[pyo3(signature = (seed = None))]
+    fn reset<'py>(
+        &mut self,
+        py: Python<'py>,
+        seed: Option<u64>,
+    ) -> PyResult<(Bound<'py, PyArray1<f32>>, Bound<'py, PyDict>)> {
+        if let Some(s) = seed {
+            self.rng = ChaCha8Rng::seed_from_u64(s);
+        }
+        match self.env.as_mut() {
+            Some(env) if seed.is_none() => env.reset(&mut self.rng).map_err(err)?,
+            _ => self.env = Some(self.task.env(&mut self.rng)?),
+        }
+        let env = self.env.as_mut().expect("just set");
+        let mut obs = vec![0.0f32; self.task.obs_len];
+        env.observe(&mut obs);
+        let info = PyDict::new(py);
+        info.set_item("start_deg", PyArray1::from_slice(py, &env.start_deg))?;
+        info.set_item("target_deg", PyArray1::from_slice(py, &env.target_deg))?;
+        info.set_item(
+            "attitude_error_deg",
+            PyArray1::from_slice(py, &env.attitude_error_deg()),
+        )?;
+        Ok((PyArray1::from_vec(py, obs), info))
+    }
+
+    /// One decision: `(observation, reward, terminated, truncated, info)`.
+    #[allow(clippy::type_complexity)]
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        action: PyReadonlyArray1<'py, f32>,
+    ) -> PyResult<(
+        Bound<'py, PyArray1<f32>>,
+        f64,
+        bool,
+        bool,
+        Bound<'py, PyDict>,
+    )> {
+        let a = action
+            .as_slice()
+            .map_err(|e| PyValueError::new_err(e.to_string()))?;
+        check_action(a)?;
+        let env = self
+            .env
+            .as_mut()
+            .ok_or_else(|| AstrodogError::new_err("step before reset: call reset() first"))?;
+        let o = py.detach(|| step_env(env, a));
+        let mut obs = vec![0.0f32; self.task.obs_len];
+        env.observe(&mut obs);
+        let info = info_dict(py, &o)?;
+        Ok((
+            PyArray1::from_vec(py, obs),
+            o.reward.total,
+            o.terminated,
+            o.truncated,
+            info,
+        ))
+    }
+
+    /// Length of an observation.
+    #[getter]
+    fn observation_len(&self) -> usize {
+        self.task.obs_len
+    }
+
+    /// What an observation holds, in order.
+    #[getter]
+    fn observation_layout(&self) -> String {
+        self.task.task.observation().layout()
+    }
+
+    /// Bounds `(low, high)` of every observation value (for a `Box` space).
+    #[getter]
+    fn observation_bounds<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> (Bound<'py, PyArray1<f32>>, Bound<'py, PyArray1<f32>>) {
+        let (lo, hi) = self.task.task.observation().bounds(&self.task.robot);
+        (PyArray1::from_vec(py, lo), PyArray1::from_vec(py, hi))
+    }
+
+    /// The config's text as written.
+    #[getter]
+    fn config_text(&self) -> String {
+        self.task.text.clone()
+    }
+
+    /// Decisions per second (the scenario's control rate over the decimation).
+    #[getter]
+    fn decision_hz(&self) -> f64 {
+        self.task.decision_hz()
+    }
+
+    /// Control steps per decision.
+    #[getter]
+    fn decimation(&self) -> usize {
+        self.task.task.decimation.max(1)
+    }
+
+    /// Control steps of an episode (it is truncated there).
+    #[getter]
+    fn max_steps(&self) -> usize {
+        self.task.max_steps
+    }
+}
+
+/// N environments of one task stepped together in Rust, on every core.
+#[pyclass(module = "astrodog._astrodog")]
+pub struct VecEnv {
+    task: Arc<Task>,
+    envs: Vec<MdpEnv>,
+    rngs: Vec<ChaCha8Rng>,
+    pool: rayon::ThreadPool,
+}
+
+/// What a vector step hands back per environment, before it becomes NumPy arrays.
+struct Slot {
+    obs: Vec<f32>,
+    final_obs: Vec<f32>,
+    outcome: Outcome,
+    reset_error: Option<String>,
+}
+
+#[pymethods]
+impl VecEnv {
+    /// `num_envs` environments of the training config `config`, stepped on `threads`
+    /// threads (default: every core). Environment i is seeded `seed + i` at a seeded
+    /// reset, so it plays the episodes `Env` plays after `reset(seed=seed + i)`.
+    #[new]
+    #[pyo3(signature = (config, num_envs, threads = None, urdf = None))]
+    fn new(
+        config: PathBuf,
+        num_envs: usize,
+        threads: Option<usize>,
+        urdf: Option<PathBuf>,
+    ) -> PyResult<Self> {
+        if num_envs == 0 {
+            return Err(PyValueError::new_err("num_envs must be at least 1"));
+        }
+        let task = Task::load(&config, urdf.as_deref())?;
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads.unwrap_or(0))
+            .build()
+            .map_err(err)?;
+        let mut rngs: Vec<ChaCha8Rng> = (0..num_envs)
+            .map(|_| ChaCha8Rng::seed_from_u64(rand::random()))
+            .collect();
+        let envs = rngs
+            .iter_mut()
+            .map(|r| task.env(r))
+            .collect::<PyResult<_>>()?;
+        Ok(Self {
+            task,
+            envs,
+            rngs,
+            pool,
+        })
+    }
+
+    /// Starts an episode in every environment (seeded `seed + i`, or the next of each
+    /// stream); returns observations `[N, obs]` and an info dict of arrays.
+    #[pyo3(signature = (seed = None))]
+    fn reset<'py>(
+        &mut self,
+        py: Python<'py>,
+        seed: Option<u64>,
+    ) -> PyResult<(Bound<'py, PyArray2<f32>>, Bound<'py, PyDict>)> {
+        let n = self.envs.len();
+        if let Some(s) = seed {
+            for (i, r) in self.rngs.iter_mut().enumerate() {
+                *r = ChaCha8Rng::seed_from_u64(s.wrapping_add(i as u64));
+            }
+        }
+        let task = self.task.clone();
+        let (envs, rngs, pool) = (&mut self.envs, &mut self.rngs, &self.pool);
+        let result: Result<(), String> = py.detach(|| {
+            pool.install(|| {
+                envs.par_iter_mut()
+                    .zip(rngs.par_iter_mut())
+                    .try_for_each(|(env, rng)| {
+                        if seed.is_some() {
+                            *env = MdpEnv::new(
+                                &task.robot,
+                                &task.scenario,
+                                &task.task,
+                                &task.reward,
+                                rng,
+                            )
+                            .map_err(|e| e.to_string())?;
+                            Ok(())
+                        } else {
+                            env.reset(rng).map_err(|e| e.to_string())
+                        }
+                    })
+            })
+        });
+        result.map_err(err)?;
+        let obs_len = self.task.obs_len;
+        let mut obs = vec![0.0f32; n * obs_len];
+        let mut start = Vec::with_capacity(n * 3);
+        let mut target = Vec::with_capacity(n * 3);
+        for (i, env) in self.envs.iter_mut().enumerate() {
+            env.observe(&mut obs[i * obs_len..(i + 1) * obs_len]);
+            start.extend_from_slice(&env.start_deg);
+            target.extend_from_slice(&env.target_deg);
+        }
+        let info = PyDict::new(py);
+        info.set_item("start_deg", rows(py, start, 3)?)?;
+        info.set_item("target_deg", rows(py, target, 3)?)?;
+        Ok((rows(py, obs, obs_len)?, info))
+    }
+
+    /// One decision in every environment, in parallel: `(obs, rewards, terminated,
+    /// truncated, final_obs, info)`. Where an episode ended, its environment has
+    /// already started the next: `obs` is the new episode's first observation and
+    /// `final_obs` the ended one's last (elsewhere `final_obs` repeats `obs`).
+    #[allow(clippy::type_complexity)]
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        actions: PyReadonlyArray2<'py, f32>,
+    ) -> PyResult<(
+        Bound<'py, PyArray2<f32>>,
+        Bound<'py, PyArray1<f64>>,
+        Bound<'py, PyArray1<bool>>,
+        Bound<'py, PyArray1<bool>>,
+        Bound<'py, PyArray2<f32>>,
+        Bound<'py, PyDict>,
+    )> {
+        let n = self.envs.len();
+        let shape = actions.shape();
+        if shape != [n, NUM_JOINTS] {
+            return Err(PyValueError::new_err(format!(
+                "actions must have shape ({n}, {NUM_JOINTS}), got {shape:?}"
+            )));
+        }
+        let a = actions
+            .as_slice()
+            .map_err(|e| PyValueError::new_err(e.to_string()))?;
+        for row in a.chunks(NUM_JOINTS) {
+            check_action(row)?;
+        }
+        let obs_len = self.task.obs_len;
+        let (envs, rngs, pool) = (&mut self.envs, &mut self.rngs, &self.pool);
+        let slots: Vec<Slot> = py.detach(|| {
+            pool.install(|| {
+                envs.par_iter_mut()
+                    .zip(rngs.par_iter_mut())
+                    .zip(a.par_chunks(NUM_JOINTS))
+                    .map(|((env, rng), action)| {
+                        let outcome = step_env(env, action);
+                        let mut final_obs = vec![0.0f32; obs_len];
+                        env.observe(&mut final_obs);
+                        let mut reset_error = None;
+                        let obs = if outcome.terminated || outcome.truncated {
+                            reset_error = env.reset(rng).err().map(|e| e.to_string());
+                            let mut o = vec![0.0f32; obs_len];
+                            env.observe(&mut o);
+                            o
+                        } else {
+                            final_obs.clone()
+                        };
+                        Slot {
+                            obs,
+                            final_obs,
+                            outcome,
+                            reset_error,
+                        }
+                    })
+                    .collect()
+            })
+        });
+        if let Some(e) = slots.iter().find_map(|s| s.reset_error.clone()) {
+            return Err(err(e));
+        }
+        let mut obs = Vec::with_capacity(n * obs_len);
+        let mut final_obs = Vec::with_capacity(n * obs_len);
+        let mut err_deg = Vec::with_capacity(n * 3);
+        for s in &slots {
+            obs.extend_from_slice(&s.obs);
+            final_obs.extend_from_slice(&s.final_obs);
+            err_deg.extend_from_slice(&s.outcome.attitude_error_deg);
+        }
+        let col = |f: &dyn Fn(&Outcome) -> f64| -> Vec<f64> {
+            slots.iter().map(|s| f(&s.outcome)).collect()
+        };
+        let info = PyDict::new(py);
+        info.set_item("attitude_error_deg", rows(py, err_deg, 3)?)?;
+        let terms = PyDict::new(py);
+        let names = RewardTerms::default().to_map();
+        for name in names.keys() {
+            let v: Vec<f64> = slots
+                .iter()
+                .map(|s| s.outcome.reward.to_map()[name])
+                .collect();
+            terms.set_item(name, PyArray1::from_vec(py, v))?;
+        }
+        info.set_item("reward_terms", terms)?;
+        info.set_item(
+            "self_collision",
+            PyArray1::from_vec(py, slots.iter().map(|s| s.outcome.self_collision).collect()),
+        )?;
+        info.set_item("t", PyArray1::from_vec(py, col(&|o| o.t)))?;
+        Ok((
+            rows(py, obs, obs_len)?,
+            PyArray1::from_vec(py, col(&|o| o.reward.total)),
+            PyArray1::from_vec(py, slots.iter().map(|s| s.outcome.terminated).collect()),
+            PyArray1::from_vec(py, slots.iter().map(|s| s.outcome.truncated).collect()),
+            rows(py, final_obs, obs_len)?,
+            info,
+        ))
+    }
+
+    /// Number of environments.
+    #[getter]
+    fn num_envs(&self) -> usize {
+        self.envs.len()
+    }
+
+    /// Threads of the pool.
+    #[getter]
+    fn threads(&self) -> usize {
+        self.pool.current_num_threads()
+    }
+
+    /// Length of an observation.
+    #[getter]
+    fn observation_len(&self) -> usize {
+        self.task.obs_len
+    }
+
+    /// Bounds `(low, high)` of every observation value (for a `Box` space).
+    #[getter]
+    fn observation_bounds<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> (Bound<'py, PyArray1<f32>>, Bound<'py, PyArray1<f32>>) {
+        let (lo, hi) = self.task.task.observation().bounds(&self.task.robot);
+        (PyArray1::from_vec(py, lo), PyArray1::from_vec(py, hi))
+    }
+
+    /// Decisions per second.
+    #[getter]
+    fn decision_hz(&self) -> f64 {
+        self.task.decision_hz()
+    }
+}
+
+/// A row-major `[len / cols, cols]` array.
+fn rows<T: numpy::Element>(
+    py: Python<'_>,
+    v: Vec<T>,
+    cols: usize,
+) -> PyResult<Bound<'_, PyArray2<T>>> {
+    let n = v.len() / cols.max(1);
+    PyArray1::from_vec(py, v)
+        .reshape([n, cols])
+        .map_err(|e| PyValueError::new_err(e.to_string()))
+}
+
+/// The Rust env stepped in a Rust loop: `MdpEnv::new` on a `ChaCha8Rng` seeded `seed`
+/// (as `Env.reset(seed=seed)`), then each row of `actions`, stopping where the episode
+/// ends. Returns observations `[steps + 1, obs]`, rewards, terminated and truncated.
+#[pyfunction]
+#[allow(clippy::type_complexity)]
+#[pyo3(signature = (config, seed, actions, urdf = None))]
+fn reference_rollout<'py>(
+    py: Python<'py>,
+    config: PathBuf,
+    seed: u64,
+    actions: PyReadonlyArray2<'py, f32>,
+    urdf: Option<PathBuf>,
+) -> PyResult<(
+    Bound<'py, PyArray2<f32>>,
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<bool>>,
+    Bound<'py, PyArray1<bool>>,
+)> {
+    let task = Task::load(&config, urdf.as_deref())?;
+    if actions.shape()[1] != NUM_JOINTS {
+        return Err(PyValueError::new_err(format!(
+            "actions must have {NUM_JOINTS} columns"
+        )));
+    }
+    let a = actions
+        .as_slice()
+        .map_err(|e| PyValueError::new_err(e.to_string()))?;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut env = task.env(&mut rng)?;
+    let n = task.obs_len;
+    let mut obs = vec![0.0f32; n];
+    env.observe(&mut obs);
+    let (mut rewards, mut terminated, mut truncated) = (Vec::new(), Vec::new(), Vec::new());
+    for row in a.chunks(NUM_JOINTS) {
+        let out = env.step(row);
+        let k = obs.len();
+        obs.resize(k + n, 0.0);
+        env.observe(&mut obs[k..]);
+        rewards.push(out.reward.total);
+        terminated.push(out.blew_up);
+        truncated.push(out.truncated);
+        if out.done {
+            break;
+        }
+    }
+    Ok((
+        rows(py, obs, n)?,
+        PyArray1::from_vec(py, rewards),
+        PyArray1::from_vec(py, terminated),
+        PyArray1::from_vec(py, truncated),
+    ))
+}
+
+/// A Python callable as a controller: `f(sensed: dict) -> targets` (12 joint angles,
+/// rad). The first error it raises is kept and raised by [`run`]; the targets then hold.
+struct PyController {
+    f: Py<PyAny>,
+    hold: [f64; NUM_JOINTS],
+    decimation: usize,
+    error: Option<PyErr>,
+}
+
+impl PyController {
+    fn call(&mut self, s: &Sensed) -> PyResult<[f64; NUM_JOINTS]> {
+        Python::attach(|py| {
+            let d = PyDict::new(py);
+            d.set_item("t", s.t)?;
+            d.set_item("q", PyArray1::from_slice(py, &s.q))?;
+            d.set_item("qd", PyArray1::from_slice(py, &s.qd))?;
+            let q = s.attitude.quaternion();
+            d.set_item("quat_wxyz", PyArray1::from_slice(py, &[q.w, q.i, q.j, q.k]))?;
+            d.set_item(
+                "body_rate",
+                PyArray1::from_slice(py, s.body_rate.as_slice()),
+            )?;
+            let out = self.f.call1(py, (d,))?;
+            let v: Vec<f64> = out.extract(py)?;
+            let t: [f64; NUM_JOINTS] = v.try_into().map_err(|v: Vec<f64>| {
+                PyValueError::new_err(format!(
+                    "a controller returns {NUM_JOINTS} joint targets, this one returned {}",
+                    v.len()
+                ))
+            })?;
+            Ok(t)
+        })
+    }
+}
+
+impl Controller for PyController {
+    fn targets(&mut self, sensed: &Sensed) -> [f64; NUM_JOINTS] {
+        if self.error.is_none() {
+            match self.call(sensed) {
+                Ok(t) => self.hold = t,
+                Err(e) => self.error = Some(e),
+            }
+        }
+        self.hold
+    }
+
+    fn describe(&self) -> String {
+        "python controller".into()
+    }
+
+    fn decimation(&self) -> usize {
+        self.decimation
+    }
+}
+
+/// Every frame's main fields, gathered for NumPy.
+#[derive(Default)]
+struct Frames {
+    t: Vec<f64>,
+    quat_wxyz: Vec<f64>,
+    euler_deg: Vec<f64>,
+    base_pos: Vec<f64>,
+    q: Vec<f64>,
+    qd: Vec<f64>,
+    tau: Vec<f64>,
+    targets: Vec<f64>,
+    reward: Vec<f64>,
+    self_collision: Vec<bool>,
+}
+
+impl FrameSink for Frames {
+    fn frame(&mut self, _sim: &Sim, rec: &StepRecord<'_>) -> astrodog_sim::Result<()> {
+        let f = rec.frame;
+        self.t.push(f.t);
+        self.quat_wxyz.extend_from_slice(&f.quat_wxyz);
+        self.euler_deg.extend_from_slice(&f.euler_deg);
+        self.base_pos.extend_from_slice(&f.base_pos);
+        self.q.extend_from_slice(&f.q);
+        self.qd.extend_from_slice(&f.qd);
+        self.tau.extend_from_slice(&f.tau);
+        self.targets.extend_from_slice(&f.targets);
+        self.reward
+            .push(rec.reward.get("total").copied().unwrap_or(0.0));
+        self.self_collision.push(!f.self_collisions.is_empty());
+        Ok(())
+    }
+}
+
+fn summary_dict<'py>(py: Python<'py>, s: &EpisodeSummary) -> PyResult<Bound<'py, PyAny>> {
+    // through JSON, so the keys and values are exactly the trajectory file's summary
+    let text = serde_json::to_string(s).map_err(err)?;
+    py.import("json")?.call_method1("loads", (text,))
+}
+
+/// What drives an episode of [`run`]: a controller the CLI can build, or a callable.
+enum Driver {
+    Built(Box<dyn Controller + Send>),
+    Python(PyController),
+}
+
+impl Driver {
+    fn controller(&mut self) -> &mut (dyn Controller + Send) {
+        match self {
+            Driver::Built(c) => c.as_mut(),
+            Driver::Python(c) => c,
+        }
+    }
+}
+
+/// One episode of a scenario through the one runner: driven by `policy` (a policy
+/// file, or "zero"), `script` (a script file) or `controller` (a Python callable
+/// `f(sensed) -> 12 targets`, asked every `decimation` control steps), in `fidelity`
+/// ("fast" or "accurate", default the scenario's). With `out`, the trajectory JSON of
+/// DESIGN.md is written there (as `astrodog run --out`). Returns `(summary, frames)`:
+/// the summary dict and a dict of NumPy arrays, one row per frame.
+#[pyfunction]
+#[allow(clippy::too_many_arguments, clippy::type_complexity)]
+#[pyo3(signature = (scenario, policy = None, script = None, controller = None, decimation = 1, fidelity = None, out = None, urdf = None))]
+fn run<'py>(
+    py: Python<'py>,
+    scenario: PathBuf,
+    policy: Option<String>,
+    script: Option<PathBuf>,
+    controller: Option<Py<PyAny>>,
+    decimation: usize,
+    fidelity: Option<String>,
+    out: Option<PathBuf>,
+    urdf: Option<PathBuf>,
+) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyDict>)> {
+    let robot = load_robot(urdf.as_deref())?;
+    let sc = Scenario::from_file(&scenario).map_err(err)?;
+    let fidelity = fidelity
+        .as_deref()
+        .map(Fidelity::parse)
+        .transpose()
+        .map_err(err)?;
+    let given = [policy.is_some(), script.is_some(), controller.is_some()];
+    if given.iter().filter(|&&g| g).count() > 1 {
+        return Err(PyValueError::new_err(
+            "give at most one of policy, script and controller",
+        ));
+    }
+    let mut driver = match controller {
+        Some(f) => {
+            if decimation == 0 {
+                return Err(PyValueError::new_err("decimation must be at least 1"));
+            }
+            Driver::Python(PyController {
+                f,
+                hold: sc.initial_joints(&robot).map_err(err)?,
+                decimation,
+                error: None,
+            })
+        }
+        None => {
+            let spec = ControllerSpec::from_args(script.as_deref(), policy.as_deref());
+            Driver::Built(build_controller(&spec, &robot, &sc).map_err(err)?)
+        }
+    };
+    let sim = sc.build_sim(&robot, fidelity).map_err(err)?;
+    let mut writer = match &out {
+        Some(p) => Some(TrajectoryWriter::create(p, &sim, &sc).map_err(err)?),
+        None => None,
+    };
+    let mut frames = Frames::default();
+    let mut stepper = Stepper::new(
+        sim,
+        sc,
+        RewardConfig::default(),
+        driver.controller().decimation(),
+    );
+    // the GIL is released while the runner steps; a Python controller takes it back
+    let summary = py.detach(|| {
+        let mut sinks: Vec<&mut dyn FrameSink> = vec![&mut frames];
+        if let Some(w) = writer.as_mut() {
+            sinks.push(w);
+        }
+        run_stepper(&mut stepper, driver.controller(), &mut sinks)
+    });
+    if let Driver::Python(PyController { error: Some(e), .. }) = &mut driver {
+        return Err(e.clone_ref(py));
+    }
+    let summary = summary.map_err(err)?;
+    if let Some(w) = writer {
+        w.finish(&summary).map_err(err)?;
+    }
+    let arrays = PyDict::new(py);
+    let n = frames.t.len();
+    arrays.set_item("t", PyArray1::from_vec(py, frames.t))?;
+    for (name, v, cols) in [
+        ("quat_wxyz", frames.quat_wxyz, 4),
+        ("euler_deg", frames.euler_deg, 3),
+        ("base_pos", frames.base_pos, 3),
+        ("q", frames.q, NUM_JOINTS),
+        ("qd", frames.qd, NUM_JOINTS),
+        ("tau", frames.tau, NUM_JOINTS),
+        ("targets", frames.targets, NUM_JOINTS),
+    ] {
+        debug_assert_eq!(v.len(), n * cols);
+        arrays.set_item(name, rows(py, v, cols)?)?;
+    }
+    arrays.set_item("reward", PyArray1::from_vec(py, frames.reward))?;
+    arrays.set_item(
+        "self_collision",
+        PyArray1::from_vec(py, frames.self_collision),
+    )?;
+    Ok((summary_dict(py, &summary)?, arrays))
+}
+
+/// The joint names in the order of every joint array (URDF names).
+#[pyfunction]
+fn joint_names() -> Vec<&'static str> {
+    JOINT_NAMES.to_vec()
+}
+
+/// The repository the package was built from (its policies, configs and scenarios).
+#[pyfunction]
+fn source_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+/// The extension module.
+#[pymodule]
+fn _astrodog(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<Env>()?;
+    m.add_class::<VecEnv>()?;
+    m.add_function(wrap_pyfunction!(run, m)?)?;
+    m.add_function(wrap_pyfunction!(reference_rollout, m)?)?;
+    m.add_function(wrap_pyfunction!(joint_names, m)?)?;
+    m.add_function(wrap_pyfunction!(source_root, m)?)?;
+    m.add("AstrodogError", m.py().get_type::<AstrodogError>())?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}

@@ -1,0 +1,90 @@
+"""Type stubs of the extension module (crates/python, PyO3)."""
+
+from os import PathLike
+from typing import Any, Callable, Optional, Union
+
+import numpy as np
+import numpy.typing as npt
+
+_Path = Union[str, PathLike[str]]
+
+__version__: str
+
+class AstrodogError(Exception):
+    """What astrodog refused or could not do, in the CLI's one-line words."""
+
+class Env:
+    """One environment of a training config's task (astrodog_env::MdpEnv)."""
+
+    def __init__(self, config: _Path, urdf: Optional[_Path] = None) -> None: ...
+    def reset(self, seed: Optional[int] = None) -> tuple[npt.NDArray[np.float32], dict[str, Any]]:
+        """Starts an episode: with `seed`, a new stream seeded as the trainer seeds its own; without, the next episode of the stream."""
+    def step(
+        self, action: npt.NDArray[np.float32]
+    ) -> tuple[npt.NDArray[np.float32], float, bool, bool, dict[str, Any]]:
+        """One decision: (observation, reward, terminated, truncated, info)."""
+    @property
+    def observation_len(self) -> int: ...
+    @property
+    def observation_layout(self) -> str: ...
+    @property
+    def observation_bounds(self) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]: ...
+    @property
+    def config_text(self) -> str: ...
+    @property
+    def decision_hz(self) -> float: ...
+    @property
+    def decimation(self) -> int: ...
+    @property
+    def max_steps(self) -> int: ...
+
+class VecEnv:
+    """N environments of one task stepped together on a rayon pool, the GIL released."""
+
+    def __init__(self, config: _Path, num_envs: int, threads: Optional[int] = None, urdf: Optional[_Path] = None) -> None: ...
+    def reset(self, seed: Optional[int] = None) -> tuple[npt.NDArray[np.float32], dict[str, Any]]:
+        """Starts an episode in every environment (environment i seeded `seed + i`)."""
+    def step(
+        self, actions: npt.NDArray[np.float32]
+    ) -> tuple[
+        npt.NDArray[np.float32],
+        npt.NDArray[np.float64],
+        npt.NDArray[np.bool_],
+        npt.NDArray[np.bool_],
+        npt.NDArray[np.float32],
+        dict[str, Any],
+    ]:
+        """One decision everywhere: (obs, rewards, terminated, truncated, final_obs, info); ended episodes reset in the same step."""
+    @property
+    def num_envs(self) -> int: ...
+    @property
+    def threads(self) -> int: ...
+    @property
+    def observation_len(self) -> int: ...
+    @property
+    def observation_bounds(self) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]: ...
+    @property
+    def decision_hz(self) -> float: ...
+
+def run(
+    scenario: _Path,
+    policy: Optional[str] = None,
+    script: Optional[_Path] = None,
+    controller: Optional[Callable[[dict[str, Any]], Any]] = None,
+    decimation: int = 1,
+    fidelity: Optional[str] = None,
+    out: Optional[_Path] = None,
+    urdf: Optional[_Path] = None,
+) -> tuple[dict[str, Any], dict[str, npt.NDArray[Any]]]:
+    """One episode through astrodog's runner; `out` writes the trajectory JSON. Returns (summary, frames)."""
+
+def reference_rollout(
+    config: _Path, seed: int, actions: npt.NDArray[np.float32], urdf: Optional[_Path] = None
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float64], npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:
+    """The Rust env stepped in a Rust loop from `seed` with `actions` (the bit-for-bit yardstick)."""
+
+def joint_names() -> list[str]:
+    """The 12 joint names, in the order of every joint array."""
+
+def source_root() -> str:
+    """The repository the package was built from."""
