@@ -1,4 +1,4 @@
-//! The astrodog command line: run, bench, train, eval, serve, record.
+//! The astrodog command line: run, bench, train, eval, export, serve, record.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -55,6 +55,16 @@ enum Command {
     },
     /// Train a policy with PPO.
     Train(learn::TrainArgs),
+    /// Write a policy as an ONNX model: the actor with its observation normaliser, the
+    /// mean action out, the policy's header as metadata.
+    Export {
+        /// The policy file (safetensors).
+        #[arg(long)]
+        policy: PathBuf,
+        /// The ONNX file to write.
+        #[arg(long)]
+        onnx: PathBuf,
+    },
     /// Evaluate a policy on a scenario or an evaluation set.
     Eval(eval::EvalArgs),
     /// Serve the browser visualiser: watch and steer maneuvers live in a browser.
@@ -127,6 +137,20 @@ fn run(args: EpisodeArgs, out: PathBuf) -> Result<()> {
     Ok(())
 }
 
+fn export(policy: &std::path::Path, onnx: &std::path::Path) -> Result<()> {
+    let p = astrodog_ppo::Policy::load(policy)?;
+    let bytes = p.export_onnx(onnx)?;
+    eprintln!(
+        "{} -> {} ({bytes} bytes, ONNX opset {}, input obs [N, {}], output action [N, {}])",
+        policy.display(),
+        onnx.display(),
+        astrodog_ppo::ONNX_OPSET,
+        p.obs_dim(),
+        p.act_dim()
+    );
+    Ok(())
+}
+
 /// The error and its causes on one line, each cause once: an error that already shows
 /// its source (`cannot listen on ADDR: Address already in use`) is not followed by it again.
 fn one_line(e: &anyhow::Error) -> String {
@@ -159,6 +183,7 @@ fn main() -> ExitCode {
             None => bench::run(r, json, seconds),
         }),
         Command::Serve(args) => serve::run(args),
+        Command::Export { policy, onnx } => export(&policy, &onnx),
         Command::Record(args) => record::run(args),
         Command::Train(args) => {
             load_robot(&PathBuf::from("urdf/a1.urdf")).and_then(|r| learn::train_cmd(args, r))

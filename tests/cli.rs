@@ -582,3 +582,56 @@ fn eval_never_prints_a_negative_zero_time() {
     assert!(text.contains("0.00 s on average"), "{text}");
     assert!(!text.contains("-0.00"), "{text}");
 }
+
+#[test]
+fn export_writes_an_onnx_model_and_refuses_bad_inputs_in_one_line() {
+    let out = tmp("pitch.onnx");
+    let o = astrodog(&[
+        "export",
+        "--policy",
+        "policies/pitch.safetensors",
+        "--onnx",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let bytes = std::fs::read(&out).unwrap();
+    // a protobuf ModelProto: field 1 (ir_version, varint 8) first, the graph's tensor
+    // names and the policy header inside
+    assert_eq!(&bytes[..2], &[0x08, 8]);
+    let text = String::from_utf8_lossy(&bytes);
+    for needle in [
+        "actor.0.weight",
+        "obs_mean",
+        "Gemm",
+        "Tanh",
+        "decimation",
+        "FL_hip_joint",
+    ] {
+        assert!(text.contains(needle), "{needle} in the model");
+    }
+    fails_with(
+        &[
+            "export",
+            "--policy",
+            "no/such.safetensors",
+            "--onnx",
+            out.to_str().unwrap(),
+        ],
+        "no/such.safetensors",
+    );
+    let junk = write("junk.safetensors", "not a policy");
+    fails_with(
+        &["export", "--policy", &junk, "--onnx", out.to_str().unwrap()],
+        "junk.safetensors",
+    );
+    fails_with(
+        &[
+            "export",
+            "--policy",
+            "policies/pitch.safetensors",
+            "--onnx",
+            "/no/such/dir/p.onnx",
+        ],
+        "/no/such/dir",
+    );
+}

@@ -132,6 +132,11 @@ class AstrodogVectorEnv(VectorEnv):
         """Threads that step the environments."""
         return self._core.threads
 
+    @property
+    def decimation(self) -> int:
+        """Control steps per decision."""
+        return self._core.decimation
+
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict[str, Any]] = None):
         super().reset(seed=seed)
         if seed is None and not self._started:

@@ -173,3 +173,29 @@ def test_run_with_a_python_controller_and_its_errors():
         astrodog.run(ROOT / "tests/scenarios/zero_g.toml", controller=broken)
     with pytest.raises(ValueError, match="12 joint targets"):
         astrodog.run(ROOT / "tests/scenarios/zero_g.toml", controller=lambda s: [0.0] * 3)
+
+
+def test_an_exported_onnx_policy_acts_as_astrodog_does_in_onnxruntime(tmp_path):
+    ort = pytest.importorskip("onnxruntime")
+    for name, config in [("pitch", "pitch"), ("robust.stage1", "robust")]:
+        policy = astrodog.Policy(ROOT / f"policies/{name}.safetensors")
+        out = tmp_path / f"{name}.onnx"
+        assert policy.export_onnx(out) == out.stat().st_size
+        # observations of real episodes of the policy's task, acted on by the policy
+        venv = astrodog.make_vec_env(config, num_envs=8)
+        obs, _ = venv.reset(seed=1)
+        batches = []
+        for _ in range(40):
+            batches.append(obs)
+            obs, *_ = venv.step(np.clip(policy.act(obs), -1, 1))
+        obs = np.concatenate(batches)
+        session = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+        (onnx_action,) = session.run(["action"], {"obs": obs})
+        ours = policy.act(obs)
+        # astrodog's tanh is a rational approximation (error below 1e-6)
+        assert np.abs(onnx_action - ours).max() < 1e-5
+        meta = session.get_modelmeta().custom_metadata_map
+        assert meta["decimation"] == policy.metadata["decimation"]
+        assert meta["joint_names"].split(",") == astrodog.joint_names()
+        assert meta["attitude_encoding"] == policy.metadata["attitude_encoding"]
+        assert int(meta["observation_dim"]) == policy.obs_dim == obs.shape[1]

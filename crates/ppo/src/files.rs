@@ -113,7 +113,7 @@ fn encode(
 
 /// Writes `bytes` to a temporary file beside `path`, flushes it to disk and renames it over
 /// `path`, so a reader sees the old file or the new one, never a part.
-fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), PpoError> {
+pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), PpoError> {
     let io = |p: &Path| {
         let p = p.to_path_buf();
         move |source| PpoError::Io { path: p, source }
@@ -516,6 +516,35 @@ impl Policy {
     /// The observation normaliser's mean and variance.
     pub(crate) fn obs_stats(&self) -> (&[f32], &[f32]) {
         (&self.obs_stats.0, &self.obs_stats.1)
+    }
+
+    /// Whether observations are normalised before the actor (as in training).
+    pub(crate) fn uses_normalizer(&self) -> bool {
+        self.normalizer.is_some()
+    }
+
+    /// A policy with arbitrary but fixed weights and statistics, for tests.
+    #[cfg(test)]
+    pub(crate) fn random_for_tests(
+        obs: usize,
+        hidden: &[usize],
+        act: usize,
+        normalize: bool,
+    ) -> Self {
+        let actor = MlpShape::new(obs, hidden, act);
+        let params = (0..actor.n_params())
+            .map(|k| ((k * 37 % 101) as f32 - 50.0) / 100.0)
+            .collect();
+        let mean: Vec<f32> = (0..obs).map(|k| k as f32 * 0.1).collect();
+        let var: Vec<f32> = (0..obs).map(|k| 0.5 + k as f32).collect();
+        Policy {
+            actor,
+            params,
+            log_std: vec![-0.5; act],
+            normalizer: normalize.then(|| normalizer_f32(&mean, &var)),
+            obs_stats: (mean, var),
+            metadata: BTreeMap::new(),
+        }
     }
 
     /// Every entry of the file's header: the caller's metadata, `format` and `policy.*`.

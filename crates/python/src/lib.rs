@@ -9,6 +9,7 @@
 //! - [`run`]: one episode through the one runner ([`run_stepper`]), driven by a
 //!   policy file, a script, the zero policy or a Python callable; optionally written as
 //!   DESIGN.md's trajectory JSON.
+//! - [`Policy`]: a policy file's mean action, and its ONNX export.
 //! - [`reference_rollout`]: the Rust env stepped in a Rust loop, the yardstick of the
 //!   package's bit-for-bit test.
 //!
@@ -469,12 +470,9 @@ impl VecEnv {
         let info = PyDict::new(py);
         info.set_item("attitude_error_deg", rows(py, err_deg, 3)?)?;
         let terms = PyDict::new(py);
-        let names = RewardTerms::default().to_map();
-        for name in names.keys() {
-            let v: Vec<f64> = slots
-                .iter()
-                .map(|s| s.outcome.reward.to_map()[name])
-                .collect();
+        let maps: Vec<_> = slots.iter().map(|s| s.outcome.reward.to_map()).collect();
+        for name in maps[0].keys() {
+            let v: Vec<f64> = maps.iter().map(|m| m[name]).collect();
             terms.set_item(name, PyArray1::from_vec(py, v))?;
         }
         info.set_item("reward_terms", terms)?;
@@ -503,6 +501,12 @@ impl VecEnv {
     #[getter]
     fn threads(&self) -> usize {
         self.pool.current_num_threads()
+    }
+
+    /// Control steps per decision.
+    #[getter]
+    fn decimation(&self) -> usize {
+        self.task.task.decimation.max(1)
     }
 
     /// Length of an observation.
@@ -802,6 +806,61 @@ fn run<'py>(
     Ok((summary_dict(py, &summary)?, arrays))
 }
 
+/// A trained policy file, for acting from Python with astrodog's own inference.
+#[pyclass(module = "astrodog._astrodog")]
+pub struct Policy {
+    policy: astrodog_ppo::Policy,
+}
+
+#[pymethods]
+impl Policy {
+    /// Loads and checks a policy file (safetensors).
+    #[new]
+    fn new(path: PathBuf) -> PyResult<Self> {
+        Ok(Self {
+            policy: astrodog_ppo::Policy::load(&path).map_err(err)?,
+        })
+    }
+
+    /// The mean actions `[N, 12]` for observations `[N, obs_dim]`, raw (clip them to
+    /// [-1, 1] before use, as every astrodog command does).
+    fn act<'py>(
+        &self,
+        py: Python<'py>,
+        obs: PyReadonlyArray2<'py, f32>,
+    ) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let n = obs.shape()[0];
+        let x = obs
+            .as_slice()
+            .map_err(|e| PyValueError::new_err(e.to_string()))?;
+        let a = self.policy.act_mean(x, n).map_err(err)?;
+        rows(py, a, self.policy.act_dim())
+    }
+
+    /// Writes the policy as an ONNX model (as `astrodog export --onnx`); returns its size.
+    fn export_onnx(&self, path: PathBuf) -> PyResult<usize> {
+        self.policy.export_onnx(&path).map_err(err)
+    }
+
+    /// Observation width.
+    #[getter]
+    fn obs_dim(&self) -> usize {
+        self.policy.obs_dim()
+    }
+
+    /// Action width.
+    #[getter]
+    fn act_dim(&self) -> usize {
+        self.policy.act_dim()
+    }
+
+    /// The file's header (decimation, control rate, layouts, joint names, config...).
+    #[getter]
+    fn metadata(&self) -> std::collections::BTreeMap<String, String> {
+        self.policy.metadata().clone()
+    }
+}
+
 /// The joint names in the order of every joint array (URDF names).
 #[pyfunction]
 fn joint_names() -> Vec<&'static str> {
@@ -819,6 +878,7 @@ fn source_root() -> PathBuf {
 fn _astrodog(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Env>()?;
     m.add_class::<VecEnv>()?;
+    m.add_class::<Policy>()?;
     m.add_function(wrap_pyfunction!(run, m)?)?;
     m.add_function(wrap_pyfunction!(reference_rollout, m)?)?;
     m.add_function(wrap_pyfunction!(joint_names, m)?)?;
