@@ -10,12 +10,13 @@ cargo test --workspace --features astrodog/record
 target="$(pwd)/${CARGO_TARGET_DIR:-target}"
 case "${CARGO_TARGET_DIR:-}" in /*) target="$CARGO_TARGET_DIR" ;; esac
 
-# the Python package, as `pip install ./python` builds it but in the dev profile, so that
-# it reuses the crates cargo test has just compiled (every dependency and the simulator
-# crates are at opt-level 3 there too)
+# the Python package, as `pip install ./python` builds it, with the pinned packages of
+# python/requirements-test.txt (maturin among them, so no isolated build environment)
+# and in the dev profile, so that it reuses the crates cargo test has just compiled
+# (every dependency and the simulator crates are at opt-level 3 there too)
 python3 -m venv "$target/pyvenv"
-"$target/pyvenv/bin/pip" install -q --disable-pip-version-check --upgrade pip
-MATURIN_PEP517_ARGS="--profile dev" "$target/pyvenv/bin/pip" install -q --disable-pip-version-check "./python[test]"
+"$target/pyvenv/bin/pip" install -q --disable-pip-version-check -r python/requirements-test.txt
+MATURIN_PEP517_ARGS="--profile dev" "$target/pyvenv/bin/pip" install -q --disable-pip-version-check --no-build-isolation --no-deps ./python
 "$target/pyvenv/bin/python" -m pytest -q python/tests
 
 # the browser test drives the debug binary that cargo test has just built

@@ -175,27 +175,58 @@ def test_run_with_a_python_controller_and_its_errors():
         astrodog.run(ROOT / "tests/scenarios/zero_g.toml", controller=lambda s: [0.0] * 3)
 
 
-def test_an_exported_onnx_policy_acts_as_astrodog_does_in_onnxruntime(tmp_path):
+def onnx_session(policy, path):
     ort = pytest.importorskip("onnxruntime")
+    assert policy.export_onnx(path) == path.stat().st_size
+    return ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+
+
+def test_an_exported_onnx_policy_acts_as_astrodog_does_in_onnxruntime(tmp_path):
     for name, config in [("pitch", "pitch"), ("robust.stage1", "robust")]:
         policy = astrodog.Policy(ROOT / f"policies/{name}.safetensors")
-        out = tmp_path / f"{name}.onnx"
-        assert policy.export_onnx(out) == out.stat().st_size
-        # observations of real episodes of the policy's task, acted on by the policy
-        venv = astrodog.make_vec_env(config, num_envs=8)
+        session = onnx_session(policy, tmp_path / f"{name}.onnx")
+        # 1,000 observations of real episodes of the policy's task, acted on by the policy
+        venv = astrodog.make_vec_env(config, num_envs=25)
         obs, _ = venv.reset(seed=1)
         batches = []
         for _ in range(40):
             batches.append(obs)
             obs, *_ = venv.step(np.clip(policy.act(obs), -1, 1))
         obs = np.concatenate(batches)
-        session = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+        assert obs.shape[0] == 1000
         (onnx_action,) = session.run(["action"], {"obs": obs})
-        ours = policy.act(obs)
         # astrodog's tanh is a rational approximation (error below 1e-6)
-        assert np.abs(onnx_action - ours).max() < 1e-5
+        assert np.abs(onnx_action - policy.act(obs)).max() < 1e-5
         meta = session.get_modelmeta().custom_metadata_map
         assert meta["decimation"] == policy.metadata["decimation"]
         assert meta["joint_names"].split(",") == astrodog.joint_names()
         assert meta["attitude_encoding"] == policy.metadata["attitude_encoding"]
         assert int(meta["observation_dim"]) == policy.obs_dim == obs.shape[1]
+
+
+def test_an_onnx_policy_flies_an_episode_as_the_policy_file_does(tmp_path):
+    policy = astrodog.Policy(ROOT / "policies/pitch.safetensors")
+    session = onnx_session(policy, tmp_path / "pitch.onnx")
+    actors = {
+        "safetensors": lambda o: policy.act(o[None])[0],
+        "onnx": lambda o: session.run(["action"], {"obs": o[None]})[0][0],
+    }
+    for seed in [3, 4]:
+        paths = {}
+        for name, act in actors.items():
+            env = astrodog.make_env("pitch")
+            obs, _ = env.reset(seed=seed)
+            errors = []
+            while True:
+                obs, _, term, trunc, info = env.step(np.clip(act(obs), -1, 1))
+                errors.append(info["attitude_error_deg"])
+                if term or trunc:
+                    break
+            paths[name] = np.array(errors)
+        a, b = paths["safetensors"], paths["onnx"]
+        assert a.shape == b.shape
+        # the same path until actions a millionth apart part at the flip (the maneuver is
+        # chaotic there: they part by a few degrees), and the same outcome: level within
+        # the 10 deg tolerance
+        assert np.abs(a[:30] - b[:30]).max() < 0.01
+        assert np.abs(a[-1]).max() < 10.0 and np.abs(b[-1]).max() < 10.0, (a[-1], b[-1])
