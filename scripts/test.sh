@@ -16,7 +16,9 @@ case "${CARGO_TARGET_DIR:-}" in /*) target="$CARGO_TARGET_DIR" ;; esac
 # (every dependency and the simulator crates are at opt-level 3 there too)
 python3 -m venv "$target/pyvenv"
 "$target/pyvenv/bin/pip" install -q --disable-pip-version-check -r python/requirements-test.txt
-MATURIN_PEP517_ARGS="--profile dev" "$target/pyvenv/bin/pip" install -q --disable-pip-version-check --no-build-isolation --no-deps ./python
+# (maturin is run from the environment's bin/, so that goes first on PATH)
+PATH="$target/pyvenv/bin:$PATH" MATURIN_PEP517_ARGS="--profile dev" \
+  "$target/pyvenv/bin/pip" install -q --disable-pip-version-check --no-build-isolation --no-deps ./python
 "$target/pyvenv/bin/python" -m pytest -q python/tests
 
 # the browser test drives the debug binary that cargo test has just built

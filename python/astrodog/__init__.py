@@ -25,7 +25,7 @@ from typing import Optional, Union
 import gymnasium
 
 from . import _astrodog
-from ._astrodog import AstrodogError, Policy, joint_names, reference_rollout, run
+from ._astrodog import AstrodogError, Flight, Policy, joint_names, reference_rollout, run
 from .envs import AstrodogEnv, AstrodogVectorEnv, resolve_config
 
 __version__ = _astrodog.__version__
@@ -35,6 +35,7 @@ __all__ = [
     "AstrodogVectorEnv",
     "AstrodogError",
     "Policy",
+    "Flight",
     "make_env",
     "make_vec_env",
     "run",

@@ -83,6 +83,25 @@ class Policy:
     @property
     def metadata(self) -> dict[str, str]: ...
 
+class Flight:
+    """A scenario and a policy checked to fit it, for flying the policy in another simulator."""
+
+    def __init__(self, scenario: _Path, policy: _Path, urdf: Optional[_Path] = None) -> None: ...
+    @property
+    def scenario(self) -> dict[str, Any]:
+        """Start, target, tolerance, rates, gravity, the drive (kp, kd, effort_nm) and the URDF's limits."""
+    @property
+    def decimation(self) -> int: ...
+    def observe(
+        self, q: list[float], qd: list[float], quat_wxyz: list[float], body_rate: list[float], previous_action: list[float]
+    ) -> npt.NDArray[np.float32]:
+        """The policy's observation of a state, built by astrodog's own code."""
+    def targets(self, action: list[float]) -> list[float]:
+        """Joint targets (rad) of a normalised action."""
+    def euler_deg(self, quat_wxyz: list[float]) -> list[float]: ...
+    def error_deg(self, quat_wxyz: list[float]) -> list[float]:
+        """Per-axis error (deg) against the scenario's target, as eval measures it."""
+
 def run(
     scenario: _Path,
     policy: Optional[str] = None,

@@ -861,6 +861,151 @@ impl Policy {
     }
 }
 
+/// A scenario and a policy checked to fit it, as another simulator needs them to fly
+/// the policy (the MuJoCo sim-to-sim script): the start, the target, the policy's
+/// observation built by astrodog's own code from a state given in numbers, and the
+/// action's joint targets. Physics stays with the caller.
+#[pyclass(module = "astrodog._astrodog")]
+pub struct Flight {
+    robot: Robot,
+    scenario: Scenario,
+    goal: astrodog_sim::attitude::Goal,
+    spec: astrodog_env::ObservationSpec,
+    decimation: usize,
+}
+
+fn quat(q: &[f64]) -> PyResult<nalgebra::UnitQuaternion<f64>> {
+    match q {
+        [w, x, y, z] if q.iter().all(|v| v.is_finite()) => Ok(nalgebra::UnitQuaternion::from_quaternion(
+            nalgebra::Quaternion::new(*w, *x, *y, *z),
+        )),
+        _ => Err(PyValueError::new_err("a quaternion is 4 finite numbers, w x y z")),
+    }
+}
+
+fn joints(v: &[f64], what: &str) -> PyResult<[f64; NUM_JOINTS]> {
+    v.try_into()
+        .map_err(|_| PyValueError::new_err(format!("{what} has {NUM_JOINTS} values, got {}", v.len())))
+}
+
+#[pymethods]
+impl Flight {
+    /// The scenario file and the policy file (checked to fit, as `astrodog run` checks).
+    #[new]
+    #[pyo3(signature = (scenario, policy, urdf = None))]
+    fn new(scenario: PathBuf, policy: PathBuf, urdf: Option<PathBuf>) -> PyResult<Self> {
+        let robot = load_robot(urdf.as_deref())?;
+        let sc = Scenario::from_file(&scenario).map_err(err)?;
+        let c = astrodog_train::PolicyController::load(&policy, &robot, &sc).map_err(err)?;
+        Ok(Self {
+            goal: sc.goal(),
+            spec: c.observation_spec(),
+            decimation: c.decimation(),
+            robot,
+            scenario: sc,
+        })
+    }
+
+    /// The start and the rest of the scenario: `control_hz`, `duration_s`, `steps`,
+    /// `gravity_mps2`, `planar`, `initial_quat_wxyz` (trunk in the world, z up),
+    /// `initial_body_rate_radps` (trunk frame), `initial_joints` (rad, every joint),
+    /// `target_deg`, `tolerance_deg` (None without a criterion), `perturbed` (whether the
+    /// scenario has a `[perturb]` table, which another simulator would have to model), the
+    /// drive (`kp`, `kd`, `effort_nm`) and the URDF's limits (`joint_lower`, `joint_upper`,
+    /// `speed_limit_radps`).
+    #[getter]
+    fn scenario<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let sc = &self.scenario;
+        let d = PyDict::new(py);
+        d.set_item("name", &sc.name)?;
+        d.set_item("control_hz", sc.control_hz)?;
+        d.set_item("duration_s", sc.duration_s)?;
+        d.set_item("steps", sc.num_steps())?;
+        d.set_item("gravity_mps2", sc.gravity_mps2.to_vec())?;
+        d.set_item("planar", sc.planar)?;
+        let q = astrodog_sim::attitude::from_euler(sc.initial.attitude_deg.map(f64::to_radians));
+        d.set_item("initial_quat_wxyz", vec![q.w, q.i, q.j, q.k])?;
+        d.set_item(
+            "initial_body_rate_radps",
+            sc.initial.body_rate_dps.map(f64::to_radians).to_vec(),
+        )?;
+        d.set_item("initial_joints", sc.initial_joints(&self.robot).map_err(err)?.to_vec())?;
+        d.set_item("target_deg", sc.target.attitude_deg.to_vec())?;
+        d.set_item("tolerance_deg", sc.success.as_ref().map(|s| s.tolerance_deg))?;
+        d.set_item("perturbed", sc.perturb != astrodog_sim::Perturbation::default())?;
+        // the drive: the seed's PD law, tau = kp (target - q) - kd qd, clamped to the effort
+        let cfg = sc.sim_config(None);
+        d.set_item("kp", cfg.kp)?;
+        d.set_item("kd", cfg.kd)?;
+        let limits = &self.robot.limits;
+        d.set_item(
+            "effort_nm",
+            limits.iter().map(|l| l.effort * cfg.torque_limit_scale).collect::<Vec<_>>(),
+        )?;
+        d.set_item("speed_limit_radps", limits.iter().map(|l| l.velocity).collect::<Vec<_>>())?;
+        d.set_item("joint_lower", limits.iter().map(|l| l.lower).collect::<Vec<_>>())?;
+        d.set_item("joint_upper", limits.iter().map(|l| l.upper).collect::<Vec<_>>())?;
+        Ok(d)
+    }
+
+    /// Control steps per decision of the policy.
+    #[getter]
+    fn decimation(&self) -> usize {
+        self.decimation
+    }
+
+    /// The policy's observation of a state: joint angles and speeds, the trunk's
+    /// attitude (w x y z, world frame), its body rate (trunk frame, rad/s) and the
+    /// previous normalised action.
+    fn observe<'py>(
+        &self,
+        py: Python<'py>,
+        q: Vec<f64>,
+        qd: Vec<f64>,
+        quat_wxyz: Vec<f64>,
+        body_rate: Vec<f64>,
+        previous_action: Vec<f32>,
+    ) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        let rate: [f64; 3] = body_rate
+            .as_slice()
+            .try_into()
+            .map_err(|_| PyValueError::new_err("body_rate has 3 values"))?;
+        let sensed = Sensed {
+            t: 0.0,
+            q: joints(&q, "q")?,
+            qd: joints(&qd, "qd")?,
+            attitude: quat(&quat_wxyz)?,
+            body_rate: rate.into(),
+        };
+        if previous_action.len() != NUM_JOINTS {
+            return Err(PyValueError::new_err("previous_action has 12 values"));
+        }
+        let mut out = vec![0.0f32; self.spec.len()];
+        self.spec.write(&sensed, &self.goal, &previous_action, &mut out);
+        Ok(PyArray1::from_vec(py, out))
+    }
+
+    /// Joint targets (rad) of a normalised action (clipped to [-1, 1]).
+    fn targets(&self, action: Vec<f32>) -> PyResult<Vec<f64>> {
+        check_action(&action)?;
+        Ok(astrodog_env::action_to_targets(&self.robot, &action).to_vec())
+    }
+
+    /// Roll, pitch, yaw (deg) of an attitude, in astrodog's convention.
+    fn euler_deg(&self, quat_wxyz: Vec<f64>) -> PyResult<Vec<f64>> {
+        Ok(astrodog_sim::attitude::to_euler(&quat(&quat_wxyz)?)
+            .map(f64::to_degrees)
+            .to_vec())
+    }
+
+    /// Per-axis error (deg) of an attitude against the scenario's target, as `eval`
+    /// measures it.
+    fn error_deg(&self, quat_wxyz: Vec<f64>) -> PyResult<Vec<f64>> {
+        let e = self.goal.error(&quat(&quat_wxyz)?);
+        Ok(vec![e.x.to_degrees(), e.y.to_degrees(), e.z.to_degrees()])
+    }
+}
+
 /// The joint names in the order of every joint array (URDF names).
 #[pyfunction]
 fn joint_names() -> Vec<&'static str> {
@@ -879,6 +1024,7 @@ fn _astrodog(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Env>()?;
     m.add_class::<VecEnv>()?;
     m.add_class::<Policy>()?;
+    m.add_class::<Flight>()?;
     m.add_function(wrap_pyfunction!(run, m)?)?;
     m.add_function(wrap_pyfunction!(reference_rollout, m)?)?;
     m.add_function(wrap_pyfunction!(joint_names, m)?)?;

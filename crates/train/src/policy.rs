@@ -83,7 +83,12 @@ impl PolicyController {
         self
     }
 
-    /// The policy file's metadata.
+    /// What the policy observes, as its file says.
+    pub fn observation_spec(&self) -> ObservationSpec {
+        self.spec
+    }
+
+    /// The policy file's header.
     pub fn metadata(&self) -> &std::collections::BTreeMap<String, String> {
         self.policy.metadata()
     }

@@ -1,0 +1,59 @@
+"""The MuJoCo sim-to-sim script: an ONNX policy flown in MuJoCo's physics from a
+scenario's start, written as astrodog's trajectory JSON."""
+
+import json
+import sys
+
+import numpy as np
+import pytest
+
+import astrodog
+
+mujoco = pytest.importorskip("mujoco")
+sys.path.insert(0, str(astrodog.source_root() / "python/examples"))
+import sim2sim_mujoco  # noqa: E402
+
+ROOT = astrodog.source_root()
+
+
+def test_the_pitch_policy_levels_the_robot_in_mujoco_and_the_file_fits_the_contract(tmp_path):
+    out = tmp_path / "pitch.json"
+    assert sim2sim_mujoco.main(
+        ["--scenario", str(ROOT / "tests/scenarios/pitch.toml"), "--policy", str(ROOT / "policies/pitch.safetensors"), "--out", str(out)]
+    ) == 0
+    doc = json.loads(out.read_text())
+    assert doc["format"] == "astrodog-trajectory/1"
+    assert doc["joint_names"] == astrodog.joint_names()
+    frames = doc["frames"]
+    assert len(frames) == 1921 and frames[0]["t"] == 0.0
+    for key, n in [("base_pos", 3), ("quat_wxyz", 4), ("euler_deg", 3), ("q", 12), ("qd", 12), ("tau", 12)]:
+        assert all(len(f[key]) == n for f in frames), key
+    assert abs(frames[0]["euler_deg"][1] - 140.0) < 1e-6
+    assert doc["summary"]["success"] is True
+    assert max(abs(e) for e in doc["summary"]["final_error_deg"]) < 10.0
+    # the drive honours the URDF: torques within the effort, joint speeds within the limit
+    assert max(abs(t) for f in frames for t in f["tau"]) <= 33.5 + 1e-9
+    assert max(abs(v) for f in frames for v in f["qd"]) <= 21.0 + 1e-6
+
+
+def test_the_speed_limit_cut_keeps_the_robots_momentum():
+    flight = astrodog.Flight(ROOT / "tests/scenarios/zero_g.toml", ROOT / "policies/attitude.safetensors")
+    sc = flight.scenario
+    model = sim2sim_mujoco.build_model(ROOT / "urdf/a1.urdf", sc, "rk4", 1)
+    data = mujoco.MjData(model)
+    names = astrodog.joint_names()
+    vadr = [model.joint(n).dofadr[0] for n in names]
+    data.qpos[3:7] = [1, 0, 0, 0]
+    data.qpos[[model.joint(n).qposadr[0] for n in names]] = sc["initial_joints"]
+    data.qvel[vadr] = np.linspace(-40, 40, 12)
+    mujoco.mj_forward(model, data)
+
+    def momentum():
+        M = np.zeros((model.nv, model.nv))
+        mujoco.mj_fullM(model, data, M)
+        return (M @ data.qvel)[:6]
+
+    before = momentum()
+    assert sim2sim_mujoco.clamp_joint_speeds(model, data, vadr, np.array(sc["speed_limit_radps"]), np.zeros((model.nv, model.nv)))
+    assert np.abs(data.qvel[vadr]).max() <= 21.0 + 1e-12
+    assert np.allclose(momentum(), before, atol=1e-9)
