@@ -55,6 +55,8 @@ class VecEnv:
         dict[str, Any],
     ]:
         """One decision everywhere: (obs, rewards, terminated, truncated, final_obs, info); ended episodes reset in the same step."""
+    def timings(self) -> dict[str, float]:
+        """Where step's time went: calls, parallel_s (the environments on the pool), serial_s (the rest in Rust)."""
     @property
     def num_envs(self) -> int: ...
     @property

@@ -294,6 +294,10 @@ pub struct VecEnv {
     envs: Vec<MdpEnv>,
     rngs: Vec<ChaCha8Rng>,
     pool: rayon::ThreadPool,
+    /// `step` calls, and seconds in their parallel part and in the rest of them.
+    calls: u64,
+    parallel_s: f64,
+    serial_s: f64,
 }
 
 /// What a vector step hands back per environment, before it becomes NumPy arrays.
@@ -337,6 +341,9 @@ impl VecEnv {
             envs,
             rngs,
             pool,
+            calls: 0,
+            parallel_s: 0.0,
+            serial_s: 0.0,
         })
     }
 
@@ -410,6 +417,7 @@ impl VecEnv {
         Bound<'py, PyArray2<f32>>,
         Bound<'py, PyDict>,
     )> {
+        let entered = std::time::Instant::now();
         let n = self.envs.len();
         let shape = actions.shape();
         if shape != [n, NUM_JOINTS] {
@@ -425,6 +433,7 @@ impl VecEnv {
         }
         let obs_len = self.task.obs_len;
         let (envs, rngs, pool) = (&mut self.envs, &mut self.rngs, &self.pool);
+        let parallel = std::time::Instant::now();
         let slots: Vec<Slot> = py.detach(|| {
             pool.install(|| {
                 envs.par_iter_mut()
@@ -453,6 +462,7 @@ impl VecEnv {
                     .collect()
             })
         });
+        let parallel_s = parallel.elapsed().as_secs_f64();
         if let Some(e) = slots.iter().find_map(|s| s.reset_error.clone()) {
             return Err(err(e));
         }
@@ -481,14 +491,29 @@ impl VecEnv {
             PyArray1::from_vec(py, slots.iter().map(|s| s.outcome.self_collision).collect()),
         )?;
         info.set_item("t", PyArray1::from_vec(py, col(&|o| o.t)))?;
-        Ok((
+        let out = (
             rows(py, obs, obs_len)?,
             PyArray1::from_vec(py, col(&|o| o.reward.total)),
             PyArray1::from_vec(py, slots.iter().map(|s| s.outcome.terminated).collect()),
             PyArray1::from_vec(py, slots.iter().map(|s| s.outcome.truncated).collect()),
             rows(py, final_obs, obs_len)?,
             info,
-        ))
+        );
+        self.calls += 1;
+        self.parallel_s += parallel_s;
+        self.serial_s += entered.elapsed().as_secs_f64() - parallel_s;
+        Ok(out)
+    }
+
+    /// Where `step`'s time went since the environment was made: `calls`, `parallel_s`
+    /// (the environments stepping on the pool) and `serial_s` (the rest of the calls:
+    /// checking actions, gathering results, building the NumPy arrays and dicts).
+    fn timings(&self) -> std::collections::BTreeMap<&'static str, f64> {
+        std::collections::BTreeMap::from([
+            ("calls", self.calls as f64),
+            ("parallel_s", self.parallel_s),
+            ("serial_s", self.serial_s),
+        ])
     }
 
     /// Number of environments.
@@ -876,16 +901,19 @@ pub struct Flight {
 
 fn quat(q: &[f64]) -> PyResult<nalgebra::UnitQuaternion<f64>> {
     match q {
-        [w, x, y, z] if q.iter().all(|v| v.is_finite()) => Ok(nalgebra::UnitQuaternion::from_quaternion(
-            nalgebra::Quaternion::new(*w, *x, *y, *z),
+        [w, x, y, z] if q.iter().all(|v| v.is_finite()) => Ok(
+            nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(*w, *x, *y, *z)),
+        ),
+        _ => Err(PyValueError::new_err(
+            "a quaternion is 4 finite numbers, w x y z",
         )),
-        _ => Err(PyValueError::new_err("a quaternion is 4 finite numbers, w x y z")),
     }
 }
 
 fn joints(v: &[f64], what: &str) -> PyResult<[f64; NUM_JOINTS]> {
-    v.try_into()
-        .map_err(|_| PyValueError::new_err(format!("{what} has {NUM_JOINTS} values, got {}", v.len())))
+    v.try_into().map_err(|_| {
+        PyValueError::new_err(format!("{what} has {NUM_JOINTS} values, got {}", v.len()))
+    })
 }
 
 #[pymethods]
@@ -929,10 +957,19 @@ impl Flight {
             "initial_body_rate_radps",
             sc.initial.body_rate_dps.map(f64::to_radians).to_vec(),
         )?;
-        d.set_item("initial_joints", sc.initial_joints(&self.robot).map_err(err)?.to_vec())?;
+        d.set_item(
+            "initial_joints",
+            sc.initial_joints(&self.robot).map_err(err)?.to_vec(),
+        )?;
         d.set_item("target_deg", sc.target.attitude_deg.to_vec())?;
-        d.set_item("tolerance_deg", sc.success.as_ref().map(|s| s.tolerance_deg))?;
-        d.set_item("perturbed", sc.perturb != astrodog_sim::Perturbation::default())?;
+        d.set_item(
+            "tolerance_deg",
+            sc.success.as_ref().map(|s| s.tolerance_deg),
+        )?;
+        d.set_item(
+            "perturbed",
+            sc.perturb != astrodog_sim::Perturbation::default(),
+        )?;
         // the drive: the seed's PD law, tau = kp (target - q) - kd qd, clamped to the effort
         let cfg = sc.sim_config(None);
         d.set_item("kp", cfg.kp)?;
@@ -940,11 +977,23 @@ impl Flight {
         let limits = &self.robot.limits;
         d.set_item(
             "effort_nm",
-            limits.iter().map(|l| l.effort * cfg.torque_limit_scale).collect::<Vec<_>>(),
+            limits
+                .iter()
+                .map(|l| l.effort * cfg.torque_limit_scale)
+                .collect::<Vec<_>>(),
         )?;
-        d.set_item("speed_limit_radps", limits.iter().map(|l| l.velocity).collect::<Vec<_>>())?;
-        d.set_item("joint_lower", limits.iter().map(|l| l.lower).collect::<Vec<_>>())?;
-        d.set_item("joint_upper", limits.iter().map(|l| l.upper).collect::<Vec<_>>())?;
+        d.set_item(
+            "speed_limit_radps",
+            limits.iter().map(|l| l.velocity).collect::<Vec<_>>(),
+        )?;
+        d.set_item(
+            "joint_lower",
+            limits.iter().map(|l| l.lower).collect::<Vec<_>>(),
+        )?;
+        d.set_item(
+            "joint_upper",
+            limits.iter().map(|l| l.upper).collect::<Vec<_>>(),
+        )?;
         Ok(d)
     }
 
@@ -981,7 +1030,8 @@ impl Flight {
             return Err(PyValueError::new_err("previous_action has 12 values"));
         }
         let mut out = vec![0.0f32; self.spec.len()];
-        self.spec.write(&sensed, &self.goal, &previous_action, &mut out);
+        self.spec
+            .write(&sensed, &self.goal, &previous_action, &mut out);
         Ok(PyArray1::from_vec(py, out))
     }
 
