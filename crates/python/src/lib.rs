@@ -2,7 +2,7 @@
 //!
 //! - [`Env`]: one environment of a training config's task ([`MdpEnv`], the trainer's
 //!   own), seeded like the trainer (`ChaCha8Rng::seed_from_u64`).
-//! - [`VecEnv`]: N of them stepped in one call on a rayon pool with the GIL released,
+//! - [`VecEnv`]: N of them stepped in one call on every core with the GIL released,
 //!   each with its own random stream, so a seeded run does not depend on the thread
 //!   count; finished episodes reset in the same step (their last observation is
 //!   returned beside the new one).
@@ -34,7 +34,6 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rayon::prelude::*;
 
 create_exception!(
     _astrodog,
@@ -293,7 +292,8 @@ pub struct VecEnv {
     task: Arc<Task>,
     envs: Vec<MdpEnv>,
     rngs: Vec<ChaCha8Rng>,
-    pool: rayon::ThreadPool,
+    /// Threads a call steps the environments on (the calling one and `threads - 1` more).
+    threads: usize,
     /// `step` calls, and seconds in their parallel part and in the rest of them.
     calls: u64,
     parallel_s: f64,
@@ -325,10 +325,11 @@ impl VecEnv {
             return Err(PyValueError::new_err("num_envs must be at least 1"));
         }
         let task = Task::load(&config, urdf.as_deref())?;
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads.unwrap_or(0))
-            .build()
-            .map_err(err)?;
+        let threads = match threads {
+            Some(0) => return Err(PyValueError::new_err("threads must be at least 1")),
+            Some(t) => t,
+            None => std::thread::available_parallelism().map_or(1, |n| n.get()),
+        };
         let mut rngs: Vec<ChaCha8Rng> = (0..num_envs)
             .map(|_| ChaCha8Rng::seed_from_u64(rand::random()))
             .collect();
@@ -340,7 +341,7 @@ impl VecEnv {
             task,
             envs,
             rngs,
-            pool,
+            threads,
             calls: 0,
             parallel_s: 0.0,
             serial_s: 0.0,
@@ -362,27 +363,19 @@ impl VecEnv {
             }
         }
         let task = self.task.clone();
-        let (envs, rngs, pool) = (&mut self.envs, &mut self.rngs, &self.pool);
+        let (envs, rngs) = (&mut self.envs, &mut self.rngs);
         let result: Result<(), String> = py.detach(|| {
-            pool.install(|| {
-                envs.par_iter_mut()
-                    .zip(rngs.par_iter_mut())
-                    .try_for_each(|(env, rng)| {
-                        if seed.is_some() {
-                            *env = MdpEnv::new(
-                                &task.robot,
-                                &task.scenario,
-                                &task.task,
-                                &task.reward,
-                                rng,
-                            )
-                            .map_err(|e| e.to_string())?;
-                            Ok(())
-                        } else {
-                            env.reset(rng).map_err(|e| e.to_string())
-                        }
-                    })
+            for_groups(self.threads, envs, rngs, &[], |env, rng, _| {
+                if seed.is_some() {
+                    *env = MdpEnv::new(&task.robot, &task.scenario, &task.task, &task.reward, rng)
+                        .map_err(|e| e.to_string())?;
+                    Ok(())
+                } else {
+                    env.reset(rng).map_err(|e| e.to_string())
+                }
             })
+            .into_iter()
+            .collect()
         });
         result.map_err(err)?;
         let obs_len = self.task.obs_len;
@@ -432,34 +425,11 @@ impl VecEnv {
             check_action(row)?;
         }
         let obs_len = self.task.obs_len;
-        let (envs, rngs, pool) = (&mut self.envs, &mut self.rngs, &self.pool);
+        let (envs, rngs) = (&mut self.envs, &mut self.rngs);
         let parallel = std::time::Instant::now();
         let slots: Vec<Slot> = py.detach(|| {
-            pool.install(|| {
-                envs.par_iter_mut()
-                    .zip(rngs.par_iter_mut())
-                    .zip(a.par_chunks(NUM_JOINTS))
-                    .map(|((env, rng), action)| {
-                        let outcome = step_env(env, action);
-                        let mut final_obs = vec![0.0f32; obs_len];
-                        env.observe(&mut final_obs);
-                        let mut reset_error = None;
-                        let obs = if outcome.terminated || outcome.truncated {
-                            reset_error = env.reset(rng).err().map(|e| e.to_string());
-                            let mut o = vec![0.0f32; obs_len];
-                            env.observe(&mut o);
-                            o
-                        } else {
-                            final_obs.clone()
-                        };
-                        Slot {
-                            obs,
-                            final_obs,
-                            outcome,
-                            reset_error,
-                        }
-                    })
-                    .collect()
+            for_groups(self.threads, envs, rngs, a, |env, rng, action| {
+                step_slot(env, rng, action, obs_len)
             })
         });
         let parallel_s = parallel.elapsed().as_secs_f64();
@@ -506,7 +476,7 @@ impl VecEnv {
     }
 
     /// Where `step`'s time went since the environment was made: `calls`, `parallel_s`
-    /// (the environments stepping on the pool) and `serial_s` (the rest of the calls:
+    /// (the environments stepping on their threads) and `serial_s` (the rest of the calls:
     /// checking actions, gathering results, building the NumPy arrays and dicts).
     fn timings(&self) -> std::collections::BTreeMap<&'static str, f64> {
         std::collections::BTreeMap::from([
@@ -522,10 +492,10 @@ impl VecEnv {
         self.envs.len()
     }
 
-    /// Threads of the pool.
+    /// Threads a step call uses.
     #[getter]
     fn threads(&self) -> usize {
-        self.pool.current_num_threads()
+        self.threads
     }
 
     /// Control steps per decision.
@@ -555,6 +525,88 @@ impl VecEnv {
     fn decision_hz(&self) -> f64 {
         self.task.decision_hz()
     }
+}
+
+/// One environment's decision, and its reset where the episode ended.
+fn step_slot(env: &mut MdpEnv, rng: &mut ChaCha8Rng, action: &[f32], obs_len: usize) -> Slot {
+    let outcome = step_env(env, action);
+    let mut final_obs = vec![0.0f32; obs_len];
+    env.observe(&mut final_obs);
+    let mut reset_error = None;
+    let obs = if outcome.terminated || outcome.truncated {
+        reset_error = env.reset(rng).err().map(|e| e.to_string());
+        let mut o = vec![0.0f32; obs_len];
+        env.observe(&mut o);
+        o
+    } else {
+        final_obs.clone()
+    };
+    Slot {
+        obs,
+        final_obs,
+        outcome,
+        reset_error,
+    }
+}
+
+/// `f` on every environment with its random stream and its action row (`actions` may
+/// be empty), in fixed contiguous groups: group 0 on the calling thread, each other on
+/// a thread of its own for this call. Results in environment order.
+///
+/// Measured on this 2-core machine (release build, `python/examples/throughput.py`):
+/// through a rayon pool, whose idle workers spin between calls and while the other
+/// finishes, one thread made 7,300 to 8,300 control steps/s and two 11,500 to 12,100;
+/// on the calling thread 9,900 to 10,100, and fixed groups on threads of their own
+/// 10,700 to 13,900; environments taken one by one from a shared counter (moving between
+/// threads) 10,700 to 11,800.
+fn for_groups<R: Send>(
+    threads: usize,
+    envs: &mut [MdpEnv],
+    rngs: &mut [ChaCha8Rng],
+    actions: &[f32],
+    f: impl Fn(&mut MdpEnv, &mut ChaCha8Rng, &[f32]) -> R + Sync,
+) -> Vec<R> {
+    let n = envs.len();
+    let w = threads.min(n).max(1);
+    let row = |i: usize| {
+        if actions.is_empty() {
+            &actions[..0]
+        } else {
+            &actions[i * NUM_JOINTS..(i + 1) * NUM_JOINTS]
+        }
+    };
+    let run = |first: usize, e: &mut [MdpEnv], r: &mut [ChaCha8Rng]| -> Vec<R> {
+        e.iter_mut()
+            .zip(r.iter_mut())
+            .enumerate()
+            .map(|(i, (env, rng))| f(env, rng, row(first + i)))
+            .collect()
+    };
+    std::thread::scope(|s| {
+        let (mut e, mut r) = (envs, rngs);
+        let mut groups = Vec::with_capacity(w);
+        for k in 0..w {
+            let len = (k + 1) * n / w - k * n / w;
+            let (ek, rest_e) = e.split_at_mut(len);
+            let (rk, rest_r) = r.split_at_mut(len);
+            groups.push((k * n / w, ek, rk));
+            (e, r) = (rest_e, rest_r);
+        }
+        let mut groups = groups.into_iter();
+        let (first, e0, r0) = groups.next().expect("at least one group");
+        let run = &run;
+        let handles: Vec<_> = groups
+            .map(|(start, ek, rk)| s.spawn(move || run(start, ek, rk)))
+            .collect();
+        let mut out = run(first, e0, r0);
+        for h in handles {
+            match h.join() {
+                Ok(part) => out.extend(part),
+                Err(panic) => std::panic::resume_unwind(panic),
+            }
+        }
+        out
+    })
 }
 
 /// A row-major `[len / cols, cols]` array.
