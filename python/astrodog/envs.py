@@ -32,6 +32,20 @@ def _urdf(urdf: Optional[Union[str, Path]]) -> Optional[str]:
     return None if urdf is None else str(urdf)
 
 
+def _first_seed(env, seed: Optional[int]) -> Optional[int]:
+    """The seed of a reset: a first reset without one draws a stream from Gymnasium's
+    generator (seeded from the OS); later ones without one go on with the stream."""
+    if seed is None and not env._started:
+        seed = int(env.np_random.integers(0, 2**62))
+    env._started = True
+    return seed
+
+
+def _no_render(render_mode: Optional[str]) -> None:
+    if render_mode is not None:
+        raise ValueError("astrodog environments do not render; watch episodes with `astrodog serve`")
+
+
 def _spaces(bounds) -> tuple[spaces.Box, spaces.Box]:
     low, high = bounds
     obs = spaces.Box(low, high, dtype=np.float32)
@@ -57,8 +71,7 @@ class AstrodogEnv(Env):
     metadata = {"render_modes": []}
 
     def __init__(self, config: Union[str, Path] = "attitude", urdf: Optional[Union[str, Path]] = None, render_mode: Optional[str] = None):
-        if render_mode is not None:
-            raise ValueError("astrodog environments do not render; watch episodes with `astrodog serve`")
+        _no_render(render_mode)
         self.config = resolve_config(config)
         self._core = _astrodog.Env(str(self.config), _urdf(urdf))
         self.observation_space, self.action_space = _spaces(self._core.observation_bounds)
@@ -82,11 +95,7 @@ class AstrodogEnv(Env):
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict[str, Any]] = None):
         super().reset(seed=seed)
-        if seed is None and not self._started:
-            # a first reset without a seed: a stream drawn from Gymnasium's generator
-            seed = int(self.np_random.integers(0, 2**63 - 1))
-        self._started = True
-        return self._core.reset(seed)
+        return self._core.reset(_first_seed(self, seed))
 
     def step(self, action):
         a = np.ascontiguousarray(action, dtype=np.float32).reshape(-1)
@@ -116,8 +125,7 @@ class AstrodogVectorEnv(VectorEnv):
         urdf: Optional[Union[str, Path]] = None,
         render_mode: Optional[str] = None,
     ):
-        if render_mode is not None:
-            raise ValueError("astrodog environments do not render; watch episodes with `astrodog serve`")
+        _no_render(render_mode)
         self.config = resolve_config(config)
         self._core = _astrodog.VecEnv(str(self.config), int(num_envs), threads, _urdf(urdf))
         self.num_envs = int(num_envs)
@@ -139,10 +147,7 @@ class AstrodogVectorEnv(VectorEnv):
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict[str, Any]] = None):
         super().reset(seed=seed)
-        if seed is None and not self._started:
-            seed = int(self.np_random.integers(0, 2**62))
-        self._started = True
-        return self._core.reset(seed)
+        return self._core.reset(_first_seed(self, seed))
 
     def step(self, actions):
         a = np.ascontiguousarray(actions, dtype=np.float32).reshape(self.num_envs, NUM_JOINTS)

@@ -89,7 +89,16 @@ impl Task {
     fn decision_hz(&self) -> f64 {
         self.scenario.control_hz / self.task.decimation.max(1) as f64
     }
+
+    /// The observation's bounds as NumPy arrays.
+    fn bounds<'py>(&self, py: Python<'py>) -> Bounds<'py> {
+        let (lo, hi) = self.task.observation().bounds(&self.robot);
+        (PyArray1::from_vec(py, lo), PyArray1::from_vec(py, hi))
+    }
 }
+
+/// `(low, high)` of every observation value.
+type Bounds<'py> = (Bound<'py, PyArray1<f32>>, Bound<'py, PyArray1<f32>>);
 
 fn check_action(a: &[f32]) -> PyResult<()> {
     if a.len() != NUM_JOINTS {
@@ -253,12 +262,8 @@ impl Env {
 
     /// Bounds `(low, high)` of every observation value (for a `Box` space).
     #[getter]
-    fn observation_bounds<'py>(
-        &self,
-        py: Python<'py>,
-    ) -> (Bound<'py, PyArray1<f32>>, Bound<'py, PyArray1<f32>>) {
-        let (lo, hi) = self.task.task.observation().bounds(&self.task.robot);
-        (PyArray1::from_vec(py, lo), PyArray1::from_vec(py, hi))
+    fn observation_bounds<'py>(&self, py: Python<'py>) -> Bounds<'py> {
+        self.task.bounds(py)
     }
 
     /// The config's text as written.
@@ -512,12 +517,8 @@ impl VecEnv {
 
     /// Bounds `(low, high)` of every observation value (for a `Box` space).
     #[getter]
-    fn observation_bounds<'py>(
-        &self,
-        py: Python<'py>,
-    ) -> (Bound<'py, PyArray1<f32>>, Bound<'py, PyArray1<f32>>) {
-        let (lo, hi) = self.task.task.observation().bounds(&self.task.robot);
-        (PyArray1::from_vec(py, lo), PyArray1::from_vec(py, hi))
+    fn observation_bounds<'py>(&self, py: Python<'py>) -> Bounds<'py> {
+        self.task.bounds(py)
     }
 
     /// Decisions per second.
