@@ -53,7 +53,25 @@ def _spaces(bounds) -> tuple[spaces.Box, spaces.Box]:
     return obs, act
 
 
-class AstrodogEnv(Env):
+class _Task:
+    """What the single and the vector environment share: the task's rates and reset."""
+
+    @property
+    def decision_hz(self) -> float:
+        """Decisions (steps of the environment) per second of simulated time."""
+        return self._core.decision_hz
+
+    @property
+    def decimation(self) -> int:
+        """Control steps per decision."""
+        return self._core.decimation
+
+    def reset(self, *, seed: Optional[int] = None, options: Optional[dict[str, Any]] = None):
+        super().reset(seed=seed)
+        return self._core.reset(_first_seed(self, seed))
+
+
+class AstrodogEnv(_Task, Env):
     """One environment of a training config's task, as ``astrodog train`` steps it.
 
     Observation: ``observation_layout`` (joint angles and speeds, the attitude relative to
@@ -83,27 +101,13 @@ class AstrodogEnv(Env):
         """What an observation holds, in order."""
         return self._core.observation_layout
 
-    @property
-    def decision_hz(self) -> float:
-        """Decisions (steps of this env) per second of simulated time."""
-        return self._core.decision_hz
-
-    @property
-    def decimation(self) -> int:
-        """Control steps per decision."""
-        return self._core.decimation
-
-    def reset(self, *, seed: Optional[int] = None, options: Optional[dict[str, Any]] = None):
-        super().reset(seed=seed)
-        return self._core.reset(_first_seed(self, seed))
-
     def step(self, action):
         a = np.ascontiguousarray(action, dtype=np.float32).reshape(-1)
         obs, reward, terminated, truncated, info = self._core.step(a)
         return obs, float(reward), bool(terminated), bool(truncated), info
 
 
-class AstrodogVectorEnv(VectorEnv):
+class AstrodogVectorEnv(_Task, VectorEnv):
     """``num_envs`` environments of one task, stepped together in Rust on every core.
 
     One ``step`` call steps every environment in parallel with the GIL released (each
@@ -139,15 +143,6 @@ class AstrodogVectorEnv(VectorEnv):
     def threads(self) -> int:
         """Threads that step the environments."""
         return self._core.threads
-
-    @property
-    def decimation(self) -> int:
-        """Control steps per decision."""
-        return self._core.decimation
-
-    def reset(self, *, seed: Optional[int] = None, options: Optional[dict[str, Any]] = None):
-        super().reset(seed=seed)
-        return self._core.reset(_first_seed(self, seed))
 
     def step(self, actions):
         a = np.ascontiguousarray(actions, dtype=np.float32).reshape(self.num_envs, NUM_JOINTS)
