@@ -39,7 +39,7 @@ class Env:
     def max_steps(self) -> int: ...
 
 class VecEnv:
-    """N environments of one task stepped together on a rayon pool, the GIL released."""
+    """N environments of one task stepped together on every core, the GIL released."""
 
     def __init__(self, config: _Path, num_envs: int, threads: Optional[int] = None, urdf: Optional[_Path] = None) -> None: ...
     def reset(self, seed: Optional[int] = None) -> tuple[npt.NDArray[np.float32], dict[str, Any]]:
@@ -56,7 +56,7 @@ class VecEnv:
     ]:
         """One decision everywhere: (obs, rewards, terminated, truncated, final_obs, info); ended episodes reset in the same step."""
     def timings(self) -> dict[str, float]:
-        """Where step's time went: calls, parallel_s (the environments on the pool), serial_s (the rest in Rust)."""
+        """Where step's time went: calls, parallel_s (the environments stepping), serial_s (the rest in Rust)."""
     @property
     def num_envs(self) -> int: ...
     @property

@@ -61,7 +61,7 @@ def main():
     _, _, split = measure(a.config, 1, 1, min(a.seconds, 3.0))
     print(
         f"one environment: {split['call']:.3f} ms per step call, of which {split['rust_serial'] + split['python']:.3f} ms"
-        " is not stepping (arrays, dicts, the GIL, the pool)"
+        " is not stepping (arrays, dicts, the GIL, the threads)"
     )
     if len(rows) > 1:
         print(f"speed-up on {rows[-1][0]} threads: {rows[-1][2] / rows[0][2]:.2f}")

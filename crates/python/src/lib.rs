@@ -10,6 +10,8 @@
 //!   policy file, a script, the zero policy or a Python callable; optionally written as
 //!   DESIGN.md's trajectory JSON.
 //! - [`Policy`]: a policy file's mean action, and its ONNX export.
+//! - [`Flight`]: a scenario and a policy for another simulator (the MuJoCo sim-to-sim
+//!   script): the start, the observation built by astrodog's code, the joint targets.
 //! - [`reference_rollout`]: the Rust env stepped in a Rust loop, the yardstick of the
 //!   package's bit-for-bit test.
 //!
