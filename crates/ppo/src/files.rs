@@ -518,9 +518,11 @@ impl Policy {
         (&self.obs_stats.0, &self.obs_stats.1)
     }
 
-    /// Whether observations are normalised before the actor (as in training).
-    pub(crate) fn uses_normalizer(&self) -> bool {
-        self.normalizer.is_some()
+    /// `(shift, scale)` of the observation normaliser, when training normalised.
+    pub(crate) fn normalizer(&self) -> Option<(&[f32], &[f32])> {
+        self.normalizer
+            .as_ref()
+            .map(|(shift, scale)| (shift.as_slice(), scale.as_slice()))
     }
 
     /// A policy with arbitrary but fixed weights and statistics, for tests.

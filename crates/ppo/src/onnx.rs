@@ -14,7 +14,7 @@
 use prost::Message;
 
 use crate::files::Policy;
-use crate::ppo::{normalizer_f32, OBS_CLIP};
+use crate::ppo::OBS_CLIP;
 
 /// `TensorProto.DataType.FLOAT`.
 const FLOAT: i32 = 1;
@@ -223,7 +223,7 @@ impl Policy {
         let mut nodes = Vec::new();
         let mut init = Vec::new();
         let mut x = "obs".to_string();
-        if let Some((shift, scale)) = self.normalizer_in_use() {
+        if let Some((shift, scale)) = self.normalizer() {
             init.push(tensor("obs_mean", &[shift.len()], shift.to_vec()));
             init.push(tensor("obs_scale", &[scale.len()], scale.to_vec()));
             nodes.push(node("Sub", &["obs", "obs_mean"], "obs_centred", vec![]));
@@ -324,19 +324,12 @@ impl Policy {
         crate::files::write_atomic(path, &bytes)?;
         Ok(bytes.len())
     }
-
-    /// `(shift, scale)` of the observation normaliser, when the policy uses one.
-    fn normalizer_in_use(&self) -> Option<(Vec<f32>, Vec<f32>)> {
-        self.uses_normalizer().then(|| {
-            let (mean, var) = self.obs_stats();
-            normalizer_f32(mean, var)
-        })
-    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::ppo::normalizer_f32;
 
     /// The model decodes with the same messages and holds the actor as loaded: the
     /// weights bit for bit, one Gemm per layer, Tanh between, the metadata.

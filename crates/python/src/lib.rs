@@ -87,9 +87,14 @@ impl Task {
         MdpEnv::new(&self.robot, &self.scenario, &self.task, &self.reward, rng).map_err(err)
     }
 
+    /// Control steps per decision.
+    fn decimation(&self) -> usize {
+        self.task.decimation.max(1)
+    }
+
     /// Decisions per second.
     fn decision_hz(&self) -> f64 {
-        self.scenario.control_hz / self.task.decimation.max(1) as f64
+        self.scenario.control_hz / self.decimation() as f64
     }
 
     /// The observation's bounds as NumPy arrays.
@@ -283,7 +288,7 @@ impl Env {
     /// Control steps per decision.
     #[getter]
     fn decimation(&self) -> usize {
-        self.task.task.decimation.max(1)
+        self.task.decimation()
     }
 
     /// Control steps of an episode (it is truncated there).
@@ -371,20 +376,19 @@ impl VecEnv {
         }
         let task = self.task.clone();
         let (envs, rngs) = (&mut self.envs, &mut self.rngs);
-        let result: Result<(), String> = py.detach(|| {
+        let result: PyResult<()> = py.detach(|| {
             for_groups(self.threads, envs, rngs, &[], |env, rng, _| {
                 if seed.is_some() {
-                    *env = MdpEnv::new(&task.robot, &task.scenario, &task.task, &task.reward, rng)
-                        .map_err(|e| e.to_string())?;
+                    *env = task.env(rng)?;
                     Ok(())
                 } else {
-                    env.reset(rng).map_err(|e| e.to_string())
+                    env.reset(rng).map_err(err)
                 }
             })
             .into_iter()
             .collect()
         });
-        result.map_err(err)?;
+        result?;
         let obs_len = self.task.obs_len;
         let mut obs = vec![0.0f32; n * obs_len];
         let mut start = Vec::with_capacity(n * 3);
@@ -508,7 +512,7 @@ impl VecEnv {
     /// Control steps per decision.
     #[getter]
     fn decimation(&self) -> usize {
-        self.task.task.decimation.max(1)
+        self.task.decimation()
     }
 
     /// Length of an observation.
