@@ -19,10 +19,11 @@ python3 -m venv "$target/pyvenv"
 # (maturin is run from the environment's bin/, so that goes first on PATH)
 PATH="$target/pyvenv/bin:$PATH" MATURIN_PEP517_ARGS="--profile dev" \
   "$target/pyvenv/bin/pip" install -q --disable-pip-version-check --no-build-isolation --no-deps ./python
-"$target/pyvenv/bin/python" -m pytest -q python/tests
-
-# the browser test drives the debug binary that cargo test has just built
+# the CLI cargo test has just built: the Ray trainer's test compares its run with
+# `astrodog train`'s, and the browser test drives `astrodog serve`
 bin="$target/debug/astrodog"
+ASTRODOG_BIN="$bin" "$target/pyvenv/bin/python" -m pytest -q python/tests
+
 if [ ! -x /usr/bin/chromium ]; then
   sudo=""
   [ "$(id -u)" -eq 0 ] || sudo="sudo"

@@ -12,6 +12,9 @@ one episode runner for scripting::
     env = gym.make("astrodog/Pitch-v0")
     summary, frames = astrodog.run("tests/scenarios/pitch.toml", policy="policies/pitch.safetensors")
 
+``astrodog.distributed.train(config, out, actors=N)`` is ``astrodog train`` with its
+rollouts on Ray actors (``pip install ./python[ray]``), on one machine or a cluster.
+
 A config is a training config file (``*.train.toml``) or the name of a shipped one
 (``attitude``, ``pitch``, ``roll``, ``yaw``, ``airbearing``, ``robust``), found in the
 ``policies/`` folder of the repository the package was built from.

@@ -104,6 +104,45 @@ class Flight:
     def error_deg(self, quat_wxyz: list[float]) -> list[float]:
         """Per-axis error (deg) against the scenario's target, as eval measures it."""
 
+class Trainer:
+    """The driver of a training run (astrodog's PPO, metrics, checkpoints, policy file in
+    `out`, as `astrodog train` writes them) whose rollouts are collected elsewhere."""
+    def __init__(
+        self,
+        config: _Path,
+        out: _Path,
+        steps: Optional[int] = None,
+        resume: bool = False,
+        force: bool = False,
+        urdf: Optional[_Path] = None,
+    ) -> None: ...
+    def task(self) -> str:
+        """What a RolloutWorker is built from: the config and its scenario as TOML text."""
+    def learner(self) -> bytes:
+        """The acting learner for the workers; marks the start of the update."""
+    def plan(self, workers: int) -> list[tuple[int, int]]:
+        """Each worker's environments `(first, end)`: `astrodog train`'s split over as many threads."""
+    def apply(self, parts: list[dict[str, Any]]) -> dict[str, float]:
+        """One PPO update from the workers' parts, in worker order; returns the metrics row."""
+    def finish(self, interrupted: bool = False) -> dict[str, Any]:
+        """Saves checkpoint and policy; returns steps, updates, wall_s, interrupted, policy."""
+    @property
+    def done(self) -> bool: ...
+    @property
+    def update(self) -> int: ...
+    @property
+    def steps(self) -> int: ...
+    @property
+    def total_steps(self) -> int: ...
+    @property
+    def num_envs(self) -> int: ...
+
+class RolloutWorker:
+    """Collects rollout parts of a run for its driver."""
+    def __init__(self, task: str, urdf: Optional[_Path] = None) -> None: ...
+    def collect(self, learner: bytes, update: int, worker: int, first: int, end: int) -> dict[str, Any]:
+        """Worker `worker`'s part of update `update` over environments [first, end), as NumPy arrays."""
+
 def run(
     scenario: _Path,
     policy: Optional[str] = None,

@@ -28,6 +28,8 @@ pub const POLICY_FORMAT: &str = "astrodog-policy/1";
 pub const CHECKPOINT_FORMAT: &str = "astrodog-ppo-checkpoint/1";
 
 const KEY_FORMAT: &str = "format";
+/// How errors name a checkpoint held in memory.
+const IN_MEMORY: &str = "<checkpoint in memory>";
 const KEY_CHECKSUM: &str = "checksum";
 /// Keys of a policy file's metadata that this crate writes; callers may not use them.
 const POLICY_PREFIX: &str = "policy.";
@@ -151,6 +153,11 @@ impl InFile {
             path: path.to_path_buf(),
             source,
         })?;
+        Self::parse(path, bytes, format, what)
+    }
+
+    /// Checks `bytes` as `read` checks a file's; `path` names them in errors.
+    fn parse(path: &Path, bytes: Vec<u8>, format: &str, what: &str) -> Result<Self, PpoError> {
         let bad = |reason: String| PpoError::BadFile {
             path: path.to_path_buf(),
             reason,
@@ -285,6 +292,20 @@ impl Ppo {
     /// the observation normaliser, the shuffle RNG, the config, the update count, and
     /// `extra` (the caller's state, e.g. environment RNGs and step counts).
     pub fn save_checkpoint(&self, path: &Path, extra: &serde_json::Value) -> Result<(), PpoError> {
+        write_atomic(path, &self.checkpoint_bytes_for(path, extra)?)
+    }
+
+    /// The bytes [`Ppo::save_checkpoint`] writes, in memory: how a distributed trainer
+    /// ships the acting learner to its rollout workers ([`Ppo::from_checkpoint_bytes`]).
+    pub fn checkpoint_bytes(&self, extra: &serde_json::Value) -> Result<Vec<u8>, PpoError> {
+        self.checkpoint_bytes_for(Path::new(IN_MEMORY), extra)
+    }
+
+    fn checkpoint_bytes_for(
+        &self,
+        path: &Path,
+        extra: &serde_json::Value,
+    ) -> Result<Vec<u8>, PpoError> {
         let n = self.model.params().len();
         let tensors = vec![
             f32_tensor("params", &[n], self.model.params()),
@@ -306,7 +327,7 @@ impl Ppo {
             ("rng_word_pos".into(), self.rng.get_word_pos().to_string()),
             ("extra".into(), json(extra)?),
         ]);
-        write_atomic(path, &encode(path, &tensors, meta)?)
+        encode(path, &tensors, meta)
     }
 
     /// Reads a checkpoint written by [`Ppo::save_checkpoint`] and returns the learner and the
@@ -318,6 +339,31 @@ impl Ppo {
     ) -> Result<(Self, serde_json::Value), PpoError> {
         expect_cfg.validate()?;
         let f = InFile::read(path, CHECKPOINT_FORMAT, "astrodog PPO checkpoint")?;
+        Self::from_checkpoint(f, expect_cfg)
+    }
+
+    /// [`Ppo::load_checkpoint`] from bytes [`Ppo::checkpoint_bytes`] made, with the same
+    /// checks.
+    pub fn from_checkpoint_bytes(
+        bytes: Vec<u8>,
+        expect_cfg: &PpoConfig,
+    ) -> Result<(Self, serde_json::Value), PpoError> {
+        expect_cfg.validate()?;
+        let f = InFile::parse(
+            Path::new(IN_MEMORY),
+            bytes,
+            CHECKPOINT_FORMAT,
+            "astrodog PPO checkpoint",
+        )?;
+        Self::from_checkpoint(f, expect_cfg)
+    }
+
+    fn from_checkpoint(
+        f: InFile,
+        expect_cfg: &PpoConfig,
+    ) -> Result<(Self, serde_json::Value), PpoError> {
+        let path = f.path.clone();
+        let path = path.as_path();
         let stored = f.meta("config")?;
         let expected = json(expect_cfg)?;
         if stored != expected {

@@ -14,12 +14,16 @@
 //!   script): the start, the observation built by astrodog's code, the joint targets.
 //! - [`reference_rollout`]: the Rust env stepped in a Rust loop, the yardstick of the
 //!   package's bit-for-bit test.
+//! - [`training::Trainer`] and [`training::RolloutWorker`]: astrodog's own training with
+//!   the rollouts collected elsewhere (the Ray trainer of `astrodog.distributed`).
 //!
 //! `python/astrodog/` wraps these in `gymnasium.Env` and `gymnasium.vector.VectorEnv`.
 //! Errors are raised as `astrodog.AstrodogError` with the CLI's one-line message.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
+
+mod training;
 
 use astrodog_env::{
     run_stepper, Controller, EpisodeSummary, FrameSink, MdpEnv, RewardConfig, RewardTerms, Sensed,
@@ -1134,6 +1138,8 @@ fn _astrodog(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<VecEnv>()?;
     m.add_class::<Policy>()?;
     m.add_class::<Flight>()?;
+    m.add_class::<training::Trainer>()?;
+    m.add_class::<training::RolloutWorker>()?;
     m.add_function(wrap_pyfunction!(run, m)?)?;
     m.add_function(wrap_pyfunction!(reference_rollout, m)?)?;
     m.add_function(wrap_pyfunction!(joint_names, m)?)?;

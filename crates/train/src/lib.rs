@@ -2,7 +2,8 @@
 //!
 //! - [`TrainConfig`]: the TOML training config, refused whole if any value is bad.
 //! - [`rollout`]: rollouts on every core, bit-identical for a seed and thread count.
-//! - [`train`]: the loop with metrics, atomic checkpoints, exact resume and policy export.
+//! - [`train`]: the loop with metrics, atomic checkpoints, exact resume and policy export,
+//!   over a [`Trainer`] (one update at a time, for drivers whose rollouts run elsewhere).
 //! - [`PolicyController`]: a policy file as a controller for the runner.
 
 mod config;
@@ -15,7 +16,7 @@ pub use config::{LoadedConfig, RunConfig, TrainConfig};
 pub use policy::{build_controller, ControllerSpec, PolicyController};
 pub use trainer::{
     checkpoint_path, metrics_path, policy_metadata, policy_path, read_metrics, train, TrainOptions,
-    TrainSummary, UpdateRecord, POLICY_FORMAT,
+    TrainSummary, Trainer, UpdateRecord, POLICY_FORMAT,
 };
 
 /// Everything that can go wrong in training or loading a policy; one line each.

@@ -59,18 +59,37 @@ pub fn stream_seed(seed: u64, update: u64, stream: u64) -> u64 {
     z ^ (z >> 31)
 }
 
-/// One worker's share of a rollout, time-major over its own environments.
-struct Part {
-    envs: usize,
-    obs: Vec<f32>,
-    actions: Vec<f32>,
-    log_probs: Vec<f32>,
-    values: Vec<f32>,
-    rewards: Vec<f32>,
-    dones: Vec<bool>,
-    bootstrap: Vec<f32>,
-    last_values: Vec<f32>,
-    stats: RolloutStats,
+/// One worker's share of a rollout: its environments' transitions, time-major over
+/// those environments. [`collect`] runs one per thread here; a distributed trainer
+/// runs them on other machines ([`collect_part`]) and joins them with [`assemble`].
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RolloutPart {
+    /// Environments in the part.
+    pub envs: usize,
+    /// Observations, `steps * envs * obs_dim`.
+    pub obs: Vec<f32>,
+    /// Raw sampled actions, `steps * envs * NUM_JOINTS`.
+    pub actions: Vec<f32>,
+    /// Their log-probabilities, `steps * envs`.
+    pub log_probs: Vec<f32>,
+    /// The critic's values, `steps * envs`.
+    pub values: Vec<f32>,
+    /// Scaled rewards, `steps * envs`.
+    pub rewards: Vec<f32>,
+    /// Whether the episode ended at the step, `steps * envs`.
+    pub dones: Vec<bool>,
+    /// The value of the next state where an episode was cut by its time limit, else 0.
+    pub bootstrap: Vec<f32>,
+    /// The critic's values of the states after the last step, `envs`.
+    pub last_values: Vec<f32>,
+    /// What the part measured.
+    pub stats: RolloutStats,
+}
+
+/// Where `workers` fixed contiguous groups of `n_envs` environments begin and end:
+/// worker `w` owns `[bounds[w], bounds[w + 1])`.
+pub fn worker_bounds(n_envs: usize, workers: usize) -> Vec<usize> {
+    (0..=workers).map(|w| w * n_envs / workers).collect()
 }
 
 /// Collects one batch: every environment starts a fresh episode drawn for this
@@ -84,36 +103,70 @@ pub fn collect(
     pool: &rayon::ThreadPool,
 ) -> Result<(Rollout, RolloutStats), TrainError> {
     let start = Instant::now();
-    let n_envs = cfg.run.envs;
-    let workers = pool.current_num_threads().min(n_envs).max(1);
-    // fixed contiguous groups: worker w owns envs [bounds[w], bounds[w+1])
-    let bounds: Vec<usize> = (0..=workers).map(|w| w * n_envs / workers).collect();
-    let steps = cfg.steps_per_env();
-    let parts: Vec<Result<Part, TrainError>> = pool.install(|| {
+    let workers = pool.current_num_threads().min(cfg.run.envs).max(1);
+    let bounds = worker_bounds(cfg.run.envs, workers);
+    let parts: Vec<Result<RolloutPart, TrainError>> = pool.install(|| {
         (0..workers)
             .into_par_iter()
             .map(|w| {
-                run_part(
+                collect_part(
                     ppo,
                     robot,
                     scenario,
                     cfg,
                     update,
                     w as u64,
-                    bounds[w],
-                    bounds[w + 1],
-                    steps,
+                    bounds[w]..bounds[w + 1],
                 )
             })
             .collect()
     });
-    let parts: Vec<Part> = parts.into_iter().collect::<Result<_, _>>()?;
+    let parts: Vec<RolloutPart> = parts.into_iter().collect::<Result<_, _>>()?;
+    let (rollout, mut stats) = assemble(&parts, cfg)?;
+    stats.wall_s = start.elapsed().as_secs_f64();
+    Ok((rollout, stats))
+}
+
+/// Joins the parts of every worker, in worker order, into one time-major rollout and
+/// sums their statistics (`wall_s` is left to the caller). Refuses parts that do not
+/// add up to the config's batch.
+pub fn assemble(
+    parts: &[RolloutPart],
+    cfg: &TrainConfig,
+) -> Result<(Rollout, RolloutStats), TrainError> {
+    let n_envs = cfg.run.envs;
+    let steps = cfg.steps_per_env();
     let obs_dim = cfg.task.observation().len();
+    let envs: usize = parts.iter().map(|p| p.envs).sum();
+    if envs != n_envs {
+        return Err(TrainError::Ppo(format!(
+            "rollout parts hold {envs} environments, the config {n_envs}"
+        )));
+    }
+    for (w, p) in parts.iter().enumerate() {
+        let m = steps * p.envs;
+        let sizes = [
+            (p.obs.len(), m * obs_dim),
+            (p.actions.len(), m * NUM_JOINTS),
+            (p.log_probs.len(), m),
+            (p.values.len(), m),
+            (p.rewards.len(), m),
+            (p.dones.len(), m),
+            (p.bootstrap.len(), m),
+            (p.last_values.len(), p.envs),
+        ];
+        if sizes.iter().any(|(got, want)| got != want) {
+            return Err(TrainError::Ppo(format!(
+                "rollout part {w} ({} environments) does not hold {steps} steps of this config's task",
+                p.envs
+            )));
+        }
+    }
     let mut rollout = Rollout::new(n_envs, steps, obs_dim, NUM_JOINTS);
     let mut stats = RolloutStats::default();
     // interleave the workers' time-major parts into one time-major rollout
     for t in 0..steps {
-        for p in &parts {
+        for p in parts {
             let (a, b) = (t * p.envs, (t + 1) * p.envs);
             rollout
                 .obs
@@ -128,34 +181,46 @@ pub fn collect(
             rollout.bootstrap.extend_from_slice(&p.bootstrap[a..b]);
         }
     }
-    for p in &parts {
+    for p in parts {
         rollout.last_values.extend_from_slice(&p.last_values);
         stats.merge(&p.stats);
     }
-    stats.wall_s = start.elapsed().as_secs_f64();
     Ok((rollout, stats))
 }
 
-#[allow(clippy::too_many_arguments)]
-fn run_part(
+/// One worker's share of update `update`'s rollout: the environments `envs` (of the
+/// config's `run.envs`), stepped with `ppo` acting and worker `worker`'s random stream,
+/// so that the same (seed, update, worker, envs) give the same part on any machine.
+pub fn collect_part(
     ppo: &Ppo,
     robot: &Robot,
     scenario: &Scenario,
     cfg: &TrainConfig,
     update: u64,
     worker: u64,
-    first: usize,
-    end: usize,
-    steps: usize,
-) -> Result<Part, TrainError> {
-    let n = end - first;
+    envs: std::ops::Range<usize>,
+) -> Result<RolloutPart, TrainError> {
+    let start = Instant::now();
+    if envs.is_empty() || envs.end > cfg.run.envs {
+        return Err(TrainError::Ppo(format!(
+            "environments {}..{} are not a part of the config's {}",
+            envs.start, envs.end, cfg.run.envs
+        )));
+    }
+    if ppo.obs_dim() != cfg.task.observation().len() || ppo.act_dim() != NUM_JOINTS {
+        return Err(TrainError::Ppo(
+            "the learner's observation or action size differs from the config's".into(),
+        ));
+    }
+    let n = envs.len();
+    let steps = cfg.steps_per_env();
     let obs_dim = cfg.task.observation().len();
     let mut rng = ChaCha8Rng::seed_from_u64(stream_seed(cfg.run.seed, update, worker));
-    let mut envs: Vec<MdpEnv> = (first..end)
+    let mut envs: Vec<MdpEnv> = envs
         .map(|_| MdpEnv::new(robot, scenario, &cfg.task, &cfg.reward, &mut rng))
         .collect::<Result<_, _>>()
         .map_err(|e| TrainError::Sim(e.to_string()))?;
-    let mut part = Part {
+    let mut part = RolloutPart {
         envs: n,
         obs: Vec::with_capacity(steps * n * obs_dim),
         actions: Vec::with_capacity(steps * n * NUM_JOINTS),
@@ -222,5 +287,6 @@ fn run_part(
     part.last_values = ppo
         .values(&obs, n)
         .map_err(|e| TrainError::Ppo(e.to_string()))?;
+    part.stats.wall_s = start.elapsed().as_secs_f64();
     Ok(part)
 }

@@ -228,79 +228,15 @@ pub fn policy_metadata(
 }
 
 /// Trains, calling `on_update` after every update; stops cleanly (checkpoint saved)
-/// when `stop` is raised.
+/// when `stop` is raised. Rollouts run on this machine's cores ([`collect`]).
 pub fn train(
     opts: &TrainOptions,
     robot: &Robot,
     stop: &AtomicBool,
     on_update: &mut dyn FnMut(&UpdateRecord, u64),
 ) -> Result<TrainSummary, TrainError> {
-    let loaded = TrainConfig::load(&opts.config)?;
-    let cfg = &loaded.config;
-    let total = opts.steps.unwrap_or(cfg.run.total_steps);
-    if total == 0 {
-        return Err(TrainError::Config("--steps must be positive".into()));
-    }
-    if !opts.resume {
-        keep_previous_run(&opts.out, opts.force)?;
-    }
-    std::fs::create_dir_all(&opts.out)
-        .map_err(|e| TrainError::Io(format!("cannot create {}: {e}", opts.out.display())))?;
-    let ckpt = checkpoint_path(&opts.out);
-    let obs_dim = cfg.task.observation().len();
-    let (mut ppo, mut progress) = if opts.resume {
-        if !ckpt.exists() {
-            return Err(TrainError::Checkpoint(format!(
-                "--resume: no checkpoint at {}",
-                ckpt.display()
-            )));
-        }
-        let (ppo, extra) = Ppo::load_checkpoint(&ckpt, &cfg.ppo)
-            .map_err(|e| TrainError::Checkpoint(e.to_string()))?;
-        let progress: Progress = serde_json::from_value(extra)
-            .map_err(|e| TrainError::Checkpoint(format!("{}: {e}", ckpt.display())))?;
-        if progress.config_text != loaded.text {
-            return Err(TrainError::Checkpoint(format!(
-                "{} was written by another training config; refusing to resume",
-                ckpt.display()
-            )));
-        }
-        if ppo.obs_dim() != obs_dim {
-            return Err(TrainError::Checkpoint(
-                "checkpoint observation size differs from the config's".into(),
-            ));
-        }
-        truncate_metrics(&opts.out, progress.update)?;
-        (ppo, progress)
-    } else {
-        let mut ppo = Ppo::new(
-            obs_dim,
-            NUM_JOINTS,
-            cfg.ppo.clone(),
-            stream_seed(cfg.run.seed, u64::MAX, 0),
-        )
-        .map_err(|e| TrainError::Ppo(e.to_string()))?;
-        if let Some(init) = &cfg.run.init_policy {
-            let path = loaded.path.parent().unwrap_or(Path::new(".")).join(init);
-            let policy = astrodog_ppo::Policy::load(&path)
-                .map_err(|e| TrainError::Policy(format!("run.init_policy: {e}")))?;
-            // as many observations as ten batches of decisions
-            let count = 10.0 * (cfg.run.batch_steps / cfg.task.decimation) as f64;
-            ppo.warm_start(&policy, count).map_err(|e| {
-                TrainError::Policy(format!("run.init_policy {}: {e}", path.display()))
-            })?;
-        }
-        let _ = std::fs::remove_file(metrics_path(&opts.out));
-        (
-            ppo,
-            Progress {
-                config_text: loaded.text.clone(),
-                update: 0,
-                steps: 0,
-                wall_s: 0.0,
-            },
-        )
-    };
+    let mut trainer = Trainer::open(opts, robot.clone())?;
+    let cfg = trainer.config().clone();
     let threads = if cfg.run.threads == 0 {
         std::thread::available_parallelism().map_or(1, |n| n.get())
     } else {
@@ -310,36 +246,215 @@ pub fn train(
         .num_threads(threads)
         .build()
         .map_err(|e| TrainError::Io(e.to_string()))?;
-    let mut metrics = OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(metrics_path(&opts.out))
-        .map_err(|e| TrainError::Io(e.to_string()))?;
-    if metrics.metadata().map(|m| m.len() == 0).unwrap_or(true) {
-        writeln!(metrics, "{CSV_HEADER}").map_err(|e| TrainError::Io(e.to_string()))?;
-    }
-    let sitting = Instant::now();
-    let wall_before = progress.wall_s;
-    let mut last = None;
     let mut interrupted = false;
-    while progress.steps < total {
+    while !trainer.done() {
         if stop.load(Ordering::SeqCst) {
             interrupted = true;
             break;
         }
         let t0 = Instant::now();
-        ppo.set_actor_frozen(
-            cfg.run.init_policy.is_some() && progress.update < cfg.run.critic_warmup_updates,
-        );
-        let (rollout, stats) = collect(&ppo, robot, &loaded.scenario, cfg, progress.update, &pool)?;
-        let frac = (progress.steps as f64 / total as f64).clamp(0.0, 1.0);
-        let u = ppo
-            .update(&rollout, frac)
+        let (rollout, stats) = collect(
+            trainer.learner(),
+            trainer.robot(),
+            trainer.scenario(),
+            &cfg,
+            trainer.update(),
+            &pool,
+        )?;
+        let rec = trainer.apply(&rollout, &stats, t0, threads.min(cfg.run.envs))?;
+        on_update(&rec, trainer.total_steps());
+    }
+    trainer.finish(interrupted)
+}
+
+/// A training run, one update at a time: opened afresh, warm-started or resumed from its
+/// checkpoint, given each update's rollout, and finished with its policy written. [`train`]
+/// drives it with rollouts collected here; a distributed driver (the Python package's Ray
+/// trainer) with the [`collect_part`](crate::rollout::collect_part)s of remote workers,
+/// each sent the acting learner as [`Trainer::learner_bytes`].
+pub struct Trainer {
+    robot: Robot,
+    loaded: LoadedConfig,
+    out: PathBuf,
+    total: u64,
+    ppo: Ppo,
+    progress: Progress,
+    metrics: std::fs::File,
+    sitting: Instant,
+    wall_before: f64,
+    last: Option<UpdateRecord>,
+}
+
+impl Trainer {
+    /// Opens the run `opts` asks for; nothing is written before the config, the output
+    /// folder and (with `resume`) the checkpoint are found good.
+    pub fn open(opts: &TrainOptions, robot: Robot) -> Result<Self, TrainError> {
+        let loaded = TrainConfig::load(&opts.config)?;
+        let cfg = &loaded.config;
+        let total = opts.steps.unwrap_or(cfg.run.total_steps);
+        if total == 0 {
+            return Err(TrainError::Config("--steps must be positive".into()));
+        }
+        if !opts.resume {
+            keep_previous_run(&opts.out, opts.force)?;
+        }
+        std::fs::create_dir_all(&opts.out)
+            .map_err(|e| TrainError::Io(format!("cannot create {}: {e}", opts.out.display())))?;
+        let ckpt = checkpoint_path(&opts.out);
+        let obs_dim = cfg.task.observation().len();
+        let (ppo, progress) = if opts.resume {
+            if !ckpt.exists() {
+                return Err(TrainError::Checkpoint(format!(
+                    "--resume: no checkpoint at {}",
+                    ckpt.display()
+                )));
+            }
+            let (ppo, extra) = Ppo::load_checkpoint(&ckpt, &cfg.ppo)
+                .map_err(|e| TrainError::Checkpoint(e.to_string()))?;
+            let progress: Progress = serde_json::from_value(extra)
+                .map_err(|e| TrainError::Checkpoint(format!("{}: {e}", ckpt.display())))?;
+            if progress.config_text != loaded.text {
+                return Err(TrainError::Checkpoint(format!(
+                    "{} was written by another training config; refusing to resume",
+                    ckpt.display()
+                )));
+            }
+            if ppo.obs_dim() != obs_dim {
+                return Err(TrainError::Checkpoint(
+                    "checkpoint observation size differs from the config's".into(),
+                ));
+            }
+            truncate_metrics(&opts.out, progress.update)?;
+            (ppo, progress)
+        } else {
+            let mut ppo = Ppo::new(
+                obs_dim,
+                NUM_JOINTS,
+                cfg.ppo.clone(),
+                stream_seed(cfg.run.seed, u64::MAX, 0),
+            )
             .map_err(|e| TrainError::Ppo(e.to_string()))?;
-        let cycle = t0.elapsed().as_secs_f64();
+            if let Some(init) = &cfg.run.init_policy {
+                let path = loaded.path.parent().unwrap_or(Path::new(".")).join(init);
+                let policy = astrodog_ppo::Policy::load(&path)
+                    .map_err(|e| TrainError::Policy(format!("run.init_policy: {e}")))?;
+                // as many observations as ten batches of decisions
+                let count = 10.0 * (cfg.run.batch_steps / cfg.task.decimation) as f64;
+                ppo.warm_start(&policy, count).map_err(|e| {
+                    TrainError::Policy(format!("run.init_policy {}: {e}", path.display()))
+                })?;
+            }
+            let _ = std::fs::remove_file(metrics_path(&opts.out));
+            (
+                ppo,
+                Progress {
+                    config_text: loaded.text.clone(),
+                    update: 0,
+                    steps: 0,
+                    wall_s: 0.0,
+                },
+            )
+        };
+        let mut metrics = OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(metrics_path(&opts.out))
+            .map_err(|e| TrainError::Io(e.to_string()))?;
+        if metrics.metadata().map(|m| m.len() == 0).unwrap_or(true) {
+            writeln!(metrics, "{CSV_HEADER}").map_err(|e| TrainError::Io(e.to_string()))?;
+        }
+        let wall_before = progress.wall_s;
+        Ok(Trainer {
+            robot,
+            loaded,
+            out: opts.out.clone(),
+            total,
+            ppo,
+            progress,
+            metrics,
+            sitting: Instant::now(),
+            wall_before,
+            last: None,
+        })
+    }
+
+    /// The run's config.
+    pub fn config(&self) -> &TrainConfig {
+        &self.loaded.config
+    }
+
+    /// The config as read, with its scenario.
+    pub fn loaded(&self) -> &LoadedConfig {
+        &self.loaded
+    }
+
+    /// The task's base scenario.
+    pub fn scenario(&self) -> &astrodog_sim::Scenario {
+        &self.loaded.scenario
+    }
+
+    /// The robot trained.
+    pub fn robot(&self) -> &Robot {
+        &self.robot
+    }
+
+    /// The learner whose policy collects the next rollout.
+    pub fn learner(&self) -> &Ppo {
+        &self.ppo
+    }
+
+    /// The learner as bytes (the checkpoint format, without the run's progress), for
+    /// rollout workers elsewhere: `Ppo::from_checkpoint_bytes` on the other side.
+    pub fn learner_bytes(&self) -> Result<Vec<u8>, TrainError> {
+        self.ppo
+            .checkpoint_bytes(&serde_json::Value::Null)
+            .map_err(|e| TrainError::Ppo(e.to_string()))
+    }
+
+    /// Updates done so far (the index of the next rollout's random streams).
+    pub fn update(&self) -> u64 {
+        self.progress.update
+    }
+
+    /// Steps trained so far.
+    pub fn steps(&self) -> u64 {
+        self.progress.steps
+    }
+
+    /// Steps the run trains for.
+    pub fn total_steps(&self) -> u64 {
+        self.total
+    }
+
+    /// Whether the run has trained its steps.
+    pub fn done(&self) -> bool {
+        self.progress.steps >= self.total
+    }
+
+    /// One PPO update from the rollout the current learner collected, begun (its
+    /// collection started) at `started` by `workers` workers: updates, appends the
+    /// metrics row, checkpoints when due, and returns the row.
+    pub fn apply(
+        &mut self,
+        rollout: &astrodog_ppo::Rollout,
+        stats: &crate::rollout::RolloutStats,
+        started: Instant,
+        workers: usize,
+    ) -> Result<UpdateRecord, TrainError> {
+        let cfg = &self.loaded.config;
+        self.ppo.set_actor_frozen(
+            cfg.run.init_policy.is_some() && self.progress.update < cfg.run.critic_warmup_updates,
+        );
+        let frac = (self.progress.steps as f64 / self.total as f64).clamp(0.0, 1.0);
+        let u = self
+            .ppo
+            .update(rollout, frac)
+            .map_err(|e| TrainError::Ppo(e.to_string()))?;
+        let cycle = started.elapsed().as_secs_f64();
+        let progress = &mut self.progress;
         progress.update += 1;
         progress.steps += cfg.run.batch_steps as u64;
-        progress.wall_s = wall_before + sitting.elapsed().as_secs_f64();
+        progress.wall_s = self.wall_before + self.sitting.elapsed().as_secs_f64();
         let eps = stats.episodes.max(1) as f64;
         let rec = UpdateRecord {
             update: progress.update,
@@ -361,27 +476,39 @@ pub fn train(
             explained_variance: u.explained_variance,
             rollout_s: stats.wall_s,
             update_s: u.seconds,
-            physics_share: stats.physics_s / threads.min(cfg.run.envs) as f64 / cycle,
+            physics_share: stats.physics_s / workers.max(1) as f64 / cycle,
         };
-        writeln!(metrics, "{}", rec.csv()).map_err(|e| TrainError::Io(e.to_string()))?;
-        metrics.flush().map_err(|e| TrainError::Io(e.to_string()))?;
-        on_update(&rec, total);
+        writeln!(self.metrics, "{}", rec.csv()).map_err(|e| TrainError::Io(e.to_string()))?;
+        self.metrics
+            .flush()
+            .map_err(|e| TrainError::Io(e.to_string()))?;
         if progress.update % cfg.run.checkpoint_every as u64 == 0 {
-            save(&ppo, &progress, &opts.out, robot, &loaded)?;
+            save(&self.ppo, progress, &self.out, &self.robot, &self.loaded)?;
         }
-        last = Some(rec);
+        self.last = Some(rec.clone());
+        Ok(rec)
     }
-    progress.wall_s = wall_before + sitting.elapsed().as_secs_f64();
-    save(&ppo, &progress, &opts.out, robot, &loaded)?;
-    let _ = &mut ppo;
-    Ok(TrainSummary {
-        steps: progress.steps,
-        updates: progress.update,
-        wall_s: progress.wall_s,
-        last,
-        interrupted,
-        policy: policy_path(&opts.out),
-    })
+
+    /// Saves the checkpoint and the policy and says what the sitting did;
+    /// `interrupted`: stopped before its steps.
+    pub fn finish(mut self, interrupted: bool) -> Result<TrainSummary, TrainError> {
+        self.progress.wall_s = self.wall_before + self.sitting.elapsed().as_secs_f64();
+        save(
+            &self.ppo,
+            &self.progress,
+            &self.out,
+            &self.robot,
+            &self.loaded,
+        )?;
+        Ok(TrainSummary {
+            steps: self.progress.steps,
+            updates: self.progress.update,
+            wall_s: self.progress.wall_s,
+            last: self.last,
+            interrupted,
+            policy: policy_path(&self.out),
+        })
+    }
 }
 
 fn save(
