@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Every test: the Rust workspace (unit, scenario, CLI and server tests), the Python
-# package (python/, built with maturin into a virtual environment under target/), then
-# the browser test of `astrodog serve`. Installs nothing by hand: what the tests need is
+# package (python/, built with maturin into a virtual environment under target/; then
+# Stable-Baselines3 and RLlib on it in a second one, with torch), then the browser test
+# of `astrodog serve`. Installs nothing by hand: what the tests need is
 # installed here (Debian's chromium when /usr/bin/chromium is missing, and the npm
 # packages of web/ and tests/browser/ from their lock files).
 set -euo pipefail
@@ -23,6 +24,15 @@ PATH="$target/pyvenv/bin:$PATH" MATURIN_PEP517_ARGS="--profile dev" \
 # `astrodog train`'s, and the browser test drives `astrodog serve`
 bin="$target/debug/astrodog"
 ASTRODOG_BIN="$bin" "$target/pyvenv/bin/python" -m pytest -q python/tests
+
+# Stable-Baselines3 and RLlib need torch (about 5 GB with its CUDA packages: PyPI has no
+# CPU-only wheel) and RLlib pins another gymnasium: a second environment of their own,
+# python/requirements-torch.txt, with the same package (cargo's build is reused)
+python3 -m venv "$target/pyvenv-torch"
+"$target/pyvenv-torch/bin/pip" install -q --disable-pip-version-check -r python/requirements-torch.txt
+PATH="$target/pyvenv-torch/bin:$PATH" MATURIN_PEP517_ARGS="--profile dev" \
+  "$target/pyvenv-torch/bin/pip" install -q --disable-pip-version-check --no-build-isolation --no-deps ./python
+"$target/pyvenv-torch/bin/python" -m pytest -q python/tests-torch
 
 if [ ! -x /usr/bin/chromium ]; then
   sudo=""

@@ -41,7 +41,15 @@ class Env:
 class VecEnv:
     """N environments of one task stepped together on every core, the GIL released."""
 
-    def __init__(self, config: _Path, num_envs: int, threads: Optional[int] = None, urdf: Optional[_Path] = None) -> None: ...
+    def __init__(
+        self,
+        config: _Path,
+        num_envs: int,
+        threads: Optional[int] = None,
+        urdf: Optional[_Path] = None,
+        autoreset: str = "same_step",
+    ) -> None:
+        """`autoreset`: "same_step" or "next_step" (the next call resets an ended episode's environment)."""
     def reset(self, seed: Optional[int] = None) -> tuple[npt.NDArray[np.float32], dict[str, Any]]:
         """Starts an episode in every environment (environment i seeded `seed + i`)."""
     def step(

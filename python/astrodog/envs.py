@@ -117,6 +117,11 @@ class AstrodogVectorEnv(_Task, VectorEnv):
     ended episode's last (``info["_final_obs"]`` marks which). ``reset(seed=s)`` seeds
     environment i with ``s + i``: it then plays the episodes of
     ``AstrodogEnv.reset(seed=s + i)`` followed by seedless resets.
+
+    ``autoreset_mode=AutoresetMode.NEXT_STEP`` (what RLlib's env runners expect) instead
+    returns an ended episode's last observation, and the next ``step`` call resets that
+    environment (ignoring its action: reward 0, neither terminated nor truncated) and
+    returns the new episode's first observation.
     """
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
@@ -128,10 +133,18 @@ class AstrodogVectorEnv(_Task, VectorEnv):
         threads: Optional[int] = None,
         urdf: Optional[Union[str, Path]] = None,
         render_mode: Optional[str] = None,
+        autoreset_mode: Union[str, AutoresetMode] = AutoresetMode.SAME_STEP,
     ):
         _no_render(render_mode)
+        mode = AutoresetMode(autoreset_mode)
+        if mode not in (AutoresetMode.SAME_STEP, AutoresetMode.NEXT_STEP):
+            raise ValueError(f"autoreset_mode must be SAME_STEP or NEXT_STEP, got {mode}")
+        self.metadata = dict(self.metadata, autoreset_mode=mode)
         self.config = resolve_config(config)
-        self._core = _astrodog.VecEnv(str(self.config), int(num_envs), threads, _urdf(urdf))
+        self._core = _astrodog.VecEnv(
+            str(self.config), int(num_envs), threads, _urdf(urdf),
+            "next_step" if mode == AutoresetMode.NEXT_STEP else "same_step",
+        )
         self.num_envs = int(num_envs)
         self.single_observation_space, self.single_action_space = _spaces(self._core.observation_bounds)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
@@ -148,7 +161,7 @@ class AstrodogVectorEnv(_Task, VectorEnv):
         a = np.ascontiguousarray(actions, dtype=np.float32).reshape(self.num_envs, NUM_JOINTS)
         obs, rewards, terminated, truncated, final_obs, info = self._core.step(a)
         done = terminated | truncated
-        if done.any():
+        if done.any() and self.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP:
             final = np.full(self.num_envs, None, dtype=object)
             for i in np.flatnonzero(done):
                 final[i] = final_obs[i]

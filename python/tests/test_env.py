@@ -89,6 +89,35 @@ def test_the_vector_env_plays_each_envs_episodes_and_resets_in_the_same_step():
     assert ends == 2 * n
 
 
+def test_next_step_autoreset_resets_in_the_call_after_the_end():
+    n, seed = 3, 11
+    venv = astrodog.AstrodogVectorEnv(SMALL, num_envs=n, autoreset_mode=gym.vector.AutoresetMode.NEXT_STEP)
+    assert venv.metadata["autoreset_mode"] == gym.vector.AutoresetMode.NEXT_STEP
+    singles = [astrodog.make_env(SMALL) for _ in range(n)]
+    vobs, _ = venv.reset(seed=seed)
+    assert np.array_equal(vobs, np.stack([e.reset(seed=seed + i)[0] for i, e in enumerate(singles)]))
+    acts = actions(100, 3)
+    ended, ends = False, 0
+    for a in acts:
+        vobs, vrew, vterm, vtrunc, info = venv.step(np.tile(a, (n, 1)))
+        assert "final_obs" not in info
+        if ended:  # this call reset every environment and ignored the action
+            for i, e in enumerate(singles):
+                assert np.array_equal(vobs[i], e.reset()[0]), "the new episode's first observation"
+            assert not vrew.any() and not vterm.any() and not vtrunc.any()
+            ended = False
+            continue
+        for i, e in enumerate(singles):
+            o, r, term, trunc, _ = e.step(a)
+            assert np.array_equal(vobs[i], o), "the episode's own observation, the last one included"
+            assert r == vrew[i] and term == vterm[i] and trunc == vtrunc[i]
+            ended = term or trunc
+        ends += ended
+    assert ends == 2
+    with pytest.raises(ValueError, match="SAME_STEP or NEXT_STEP"):
+        astrodog.AstrodogVectorEnv(SMALL, num_envs=2, autoreset_mode=gym.vector.AutoresetMode.DISABLED)
+
+
 def test_results_do_not_depend_on_the_thread_count():
     runs = []
     for threads in [1, 2]:

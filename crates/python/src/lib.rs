@@ -306,14 +306,24 @@ impl Env {
 #[pyclass(module = "astrodog._astrodog")]
 pub struct VecEnv {
     task: Arc<Task>,
-    envs: Vec<MdpEnv>,
-    rngs: Vec<ChaCha8Rng>,
+    members: Vec<Member>,
+    /// Gymnasium's next-step autoreset (the call after an episode's end resets its
+    /// environment instead of stepping it) instead of same-step.
+    next_step: bool,
     /// Threads a call steps the environments on (the calling one and `threads - 1` more).
     threads: usize,
     /// `step` calls, and seconds in their parallel part and in the rest of them.
     calls: u64,
     parallel_s: f64,
     serial_s: f64,
+}
+
+/// One environment of a vector env: its MDP, its random stream, and (next-step
+/// autoreset) whether its episode ended at the last call, so that this one resets it.
+struct Member {
+    env: MdpEnv,
+    rng: ChaCha8Rng,
+    pending_reset: bool,
 }
 
 /// What a vector step hands back per environment, before it becomes NumPy arrays.
@@ -329,14 +339,27 @@ impl VecEnv {
     /// `num_envs` environments of the training config `config`, stepped on `threads`
     /// threads (default: every core). Environment i is seeded `seed + i` at a seeded
     /// reset, so it plays the episodes `Env` plays after `reset(seed=seed + i)`.
+    /// `autoreset`: `"same_step"` (an ended episode's environment starts the next in the
+    /// same call) or `"next_step"` (in the next call, which ignores its action and
+    /// returns the new episode's first observation with reward 0).
     #[new]
-    #[pyo3(signature = (config, num_envs, threads = None, urdf = None))]
+    #[pyo3(signature = (config, num_envs, threads = None, urdf = None, autoreset = "same_step"))]
     fn new(
         config: PathBuf,
         num_envs: usize,
         threads: Option<usize>,
         urdf: Option<PathBuf>,
+        autoreset: &str,
     ) -> PyResult<Self> {
+        let next_step = match autoreset {
+            "same_step" => false,
+            "next_step" => true,
+            other => {
+                return Err(PyValueError::new_err(format!(
+                    "autoreset must be \"same_step\" or \"next_step\", got {other:?}"
+                )))
+            }
+        };
         if num_envs == 0 {
             return Err(PyValueError::new_err("num_envs must be at least 1"));
         }
@@ -346,17 +369,20 @@ impl VecEnv {
             Some(t) => t,
             None => std::thread::available_parallelism().map_or(1, |n| n.get()),
         };
-        let mut rngs: Vec<ChaCha8Rng> = (0..num_envs)
-            .map(|_| ChaCha8Rng::seed_from_u64(rand::random()))
-            .collect();
-        let envs = rngs
-            .iter_mut()
-            .map(|r| task.env(r))
+        let members = (0..num_envs)
+            .map(|_| {
+                let mut rng = ChaCha8Rng::seed_from_u64(rand::random());
+                Ok(Member {
+                    env: task.env(&mut rng)?,
+                    rng,
+                    pending_reset: false,
+                })
+            })
             .collect::<PyResult<_>>()?;
         Ok(Self {
             task,
-            envs,
-            rngs,
+            members,
+            next_step,
             threads,
             calls: 0,
             parallel_s: 0.0,
@@ -372,21 +398,22 @@ impl VecEnv {
         py: Python<'py>,
         seed: Option<u64>,
     ) -> PyResult<(Bound<'py, PyArray2<f32>>, Bound<'py, PyDict>)> {
-        let n = self.envs.len();
+        let n = self.members.len();
         if let Some(s) = seed {
-            for (i, r) in self.rngs.iter_mut().enumerate() {
-                *r = ChaCha8Rng::seed_from_u64(s.wrapping_add(i as u64));
+            for (i, m) in self.members.iter_mut().enumerate() {
+                m.rng = ChaCha8Rng::seed_from_u64(s.wrapping_add(i as u64));
             }
         }
         let task = self.task.clone();
-        let (envs, rngs) = (&mut self.envs, &mut self.rngs);
+        let members = &mut self.members;
         let result: PyResult<()> = py.detach(|| {
-            for_groups(self.threads, envs, rngs, &[], |env, rng, _| {
+            for_groups(self.threads, members, &[], |m, _| {
+                m.pending_reset = false;
                 if seed.is_some() {
-                    *env = task.env(rng)?;
+                    m.env = task.env(&mut m.rng)?;
                     Ok(())
                 } else {
-                    env.reset(rng).map_err(err)
+                    m.env.reset(&mut m.rng).map_err(err)
                 }
             })
             .into_iter()
@@ -397,10 +424,10 @@ impl VecEnv {
         let mut obs = vec![0.0f32; n * obs_len];
         let mut start = Vec::with_capacity(n * 3);
         let mut target = Vec::with_capacity(n * 3);
-        for (i, env) in self.envs.iter_mut().enumerate() {
-            env.observe(&mut obs[i * obs_len..(i + 1) * obs_len]);
-            start.extend_from_slice(&env.start_deg);
-            target.extend_from_slice(&env.target_deg);
+        for (i, m) in self.members.iter_mut().enumerate() {
+            m.env.observe(&mut obs[i * obs_len..(i + 1) * obs_len]);
+            start.extend_from_slice(&m.env.start_deg);
+            target.extend_from_slice(&m.env.target_deg);
         }
         let info = PyDict::new(py);
         info.set_item("start_deg", rows(py, start, 3)?)?;
@@ -426,7 +453,7 @@ impl VecEnv {
         Bound<'py, PyDict>,
     )> {
         let entered = std::time::Instant::now();
-        let n = self.envs.len();
+        let n = self.members.len();
         let shape = actions.shape();
         if shape != [n, NUM_JOINTS] {
             return Err(PyValueError::new_err(format!(
@@ -440,11 +467,11 @@ impl VecEnv {
             check_action(row)?;
         }
         let obs_len = self.task.obs_len;
-        let (envs, rngs) = (&mut self.envs, &mut self.rngs);
+        let (members, next_step) = (&mut self.members, self.next_step);
         let parallel = std::time::Instant::now();
         let slots: Vec<Slot> = py.detach(|| {
-            for_groups(self.threads, envs, rngs, a, |env, rng, action| {
-                step_slot(env, rng, action, obs_len)
+            for_groups(self.threads, members, a, |m, action| {
+                step_slot(m, action, obs_len, next_step)
             })
         });
         let parallel_s = parallel.elapsed().as_secs_f64();
@@ -504,7 +531,7 @@ impl VecEnv {
     /// Number of environments.
     #[getter]
     fn num_envs(&self) -> usize {
-        self.envs.len()
+        self.members.len()
     }
 
     /// Threads a step call uses.
@@ -538,18 +565,40 @@ impl VecEnv {
     }
 }
 
-/// One environment's decision, and its reset where the episode ended.
-fn step_slot(env: &mut MdpEnv, rng: &mut ChaCha8Rng, action: &[f32], obs_len: usize) -> Slot {
+/// One environment's decision, and its reset where the episode ended (same-step), or
+/// (next-step) its reset alone where the episode ended at the last call.
+fn step_slot(m: &mut Member, action: &[f32], obs_len: usize, next_step: bool) -> Slot {
+    let (env, rng) = (&mut m.env, &mut m.rng);
+    if m.pending_reset {
+        m.pending_reset = false;
+        let reset_error = env.reset(rng).err().map(|e| e.to_string());
+        let mut obs = vec![0.0f32; obs_len];
+        env.observe(&mut obs);
+        let outcome = Outcome {
+            attitude_error_deg: env.attitude_error_deg(),
+            self_collision: !env.sim().self_contacts().is_empty(),
+            t: env.sim().time(),
+            ..Outcome::default()
+        };
+        return Slot {
+            final_obs: obs.clone(),
+            obs,
+            outcome,
+            reset_error,
+        };
+    }
     let outcome = step_env(env, action);
     let mut final_obs = vec![0.0f32; obs_len];
     env.observe(&mut final_obs);
     let mut reset_error = None;
-    let obs = if outcome.terminated || outcome.truncated {
+    let done = outcome.terminated || outcome.truncated;
+    let obs = if done && !next_step {
         reset_error = env.reset(rng).err().map(|e| e.to_string());
         let mut o = vec![0.0f32; obs_len];
         env.observe(&mut o);
         o
     } else {
+        m.pending_reset = done;
         final_obs.clone()
     };
     Slot {
@@ -572,12 +621,11 @@ fn step_slot(env: &mut MdpEnv, rng: &mut ChaCha8Rng, action: &[f32], obs_len: us
 /// threads) 10,700 to 11,800.
 fn for_groups<R: Send>(
     threads: usize,
-    envs: &mut [MdpEnv],
-    rngs: &mut [ChaCha8Rng],
+    members: &mut [Member],
     actions: &[f32],
-    f: impl Fn(&mut MdpEnv, &mut ChaCha8Rng, &[f32]) -> R + Sync,
+    f: impl Fn(&mut Member, &[f32]) -> R + Sync,
 ) -> Vec<R> {
-    let n = envs.len();
+    let n = members.len();
     let w = threads.min(n).max(1);
     let row = |i: usize| {
         if actions.is_empty() {
@@ -586,30 +634,28 @@ fn for_groups<R: Send>(
             &actions[i * NUM_JOINTS..(i + 1) * NUM_JOINTS]
         }
     };
-    let run = |first: usize, e: &mut [MdpEnv], r: &mut [ChaCha8Rng]| -> Vec<R> {
-        e.iter_mut()
-            .zip(r.iter_mut())
+    let run = |first: usize, part: &mut [Member]| -> Vec<R> {
+        part.iter_mut()
             .enumerate()
-            .map(|(i, (env, rng))| f(env, rng, row(first + i)))
+            .map(|(i, m)| f(m, row(first + i)))
             .collect()
     };
     std::thread::scope(|s| {
-        let (mut e, mut r) = (envs, rngs);
+        let mut rest = members;
         let mut groups = Vec::with_capacity(w);
         for k in 0..w {
             let len = (k + 1) * n / w - k * n / w;
-            let (ek, rest_e) = e.split_at_mut(len);
-            let (rk, rest_r) = r.split_at_mut(len);
-            groups.push((k * n / w, ek, rk));
-            (e, r) = (rest_e, rest_r);
+            let (part, tail) = rest.split_at_mut(len);
+            groups.push((k * n / w, part));
+            rest = tail;
         }
         let mut groups = groups.into_iter();
-        let (first, e0, r0) = groups.next().expect("at least one group");
+        let (first, part0) = groups.next().expect("at least one group");
         let run = &run;
         let handles: Vec<_> = groups
-            .map(|(start, ek, rk)| s.spawn(move || run(start, ek, rk)))
+            .map(|(start, part)| s.spawn(move || run(start, part)))
             .collect();
-        let mut out = run(first, e0, r0);
+        let mut out = run(first, part0);
         for h in handles {
             match h.join() {
                 Ok(part) => out.extend(part),
