@@ -121,7 +121,7 @@ def test_bad_input_is_refused_in_one_line(tmp_path):
     part = worker.collect(trainer.learner(), 0, 0, 0, 20)
     assert part["obs"].shape[:2] == (40, 20) and part["actions"].shape == (40, 20, 12)
     assert part["dones"].dtype == np.bool_ and part["dones"][-1].all(), "every episode ends with the update"
-    with pytest.raises(astrodog.AstrodogError, match="does not hold 40 steps"):
+    with pytest.raises(astrodog.AstrodogError, match="rollout part 1 holds 40 steps of 6 observations"):
         trainer.apply([part, dict(part, obs=part["obs"][:10])])
     with pytest.raises(astrodog.AstrodogError, match="--resume: no checkpoint"):
         astrodog._astrodog.Trainer(str(SMALL), str(tmp_path / "none"), resume=True)

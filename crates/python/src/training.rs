@@ -12,7 +12,7 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use astrodog_ppo::Ppo;
+use astrodog_ppo::{Ppo, Rollout};
 use astrodog_sim::{Robot, Scenario, NUM_JOINTS};
 use astrodog_train::rollout::{assemble, collect_part, worker_bounds, RolloutPart, RolloutStats};
 use astrodog_train::{TrainConfig, TrainOptions, UpdateRecord};
@@ -244,36 +244,36 @@ impl RolloutWorker {
                 .map_err(|e| e.to_string())
             })
             .map_err(err)?;
-        part_dict(py, part, self.config.task.observation().len())
+        part_dict(py, part)
     }
 }
 
-fn part_dict(py: Python<'_>, p: RolloutPart, obs_dim: usize) -> PyResult<Bound<'_, PyDict>> {
-    let n = p.envs;
-    let steps = p.rewards.len() / n.max(1);
+fn part_dict(py: Python<'_>, p: RolloutPart) -> PyResult<Bound<'_, PyDict>> {
+    let r = p.transitions;
+    let (steps, n) = (r.steps, r.envs);
     let d = PyDict::new(py);
     d.set_item("envs", n)?;
     d.set_item(
         "obs",
-        PyArray1::from_vec(py, p.obs).reshape([steps, n, obs_dim])?,
+        PyArray1::from_vec(py, r.obs).reshape([steps, n, r.obs_dim])?,
     )?;
     d.set_item(
         "actions",
-        PyArray1::from_vec(py, p.actions).reshape([steps, n, NUM_JOINTS])?,
+        PyArray1::from_vec(py, r.actions).reshape([steps, n, r.act_dim])?,
     )?;
     for (key, v) in [
-        ("log_probs", p.log_probs),
-        ("values", p.values),
-        ("rewards", p.rewards),
-        ("bootstrap", p.bootstrap),
+        ("log_probs", r.log_probs),
+        ("values", r.values),
+        ("rewards", r.rewards),
+        ("bootstrap", r.bootstrap),
     ] {
         d.set_item(key, PyArray1::from_vec(py, v).reshape([steps, n])?)?;
     }
     d.set_item(
         "dones",
-        PyArray1::from_vec(py, p.dones).reshape([steps, n])?,
+        PyArray1::from_vec(py, r.dones).reshape([steps, n])?,
     )?;
-    d.set_item("last_values", PyArray1::from_vec(py, p.last_values))?;
+    d.set_item("last_values", PyArray1::from_vec(py, r.last_values))?;
     let s = &p.stats;
     let stats = PyDict::new(py);
     stats.set_item("episodes", s.episodes)?;
@@ -312,16 +312,25 @@ fn part_from_dict(d: &Bound<'_, PyDict>) -> PyResult<RolloutPart> {
             .get_item(key)?
             .ok_or_else(|| PyValueError::new_err(format!("rollout part stats without `{key}`")))
     };
+    let envs: usize = get("envs")?.extract()?;
+    let (obs, rewards) = (array::<f32>(d, "obs")?, array::<f32>(d, "rewards")?);
+    let steps = rewards.len() / envs.max(1);
+    let obs_dim = obs.len() / (steps * envs).max(1);
     Ok(RolloutPart {
-        envs: get("envs")?.extract()?,
-        obs: array(d, "obs")?,
-        actions: array(d, "actions")?,
-        log_probs: array(d, "log_probs")?,
-        values: array(d, "values")?,
-        rewards: array(d, "rewards")?,
-        dones: array(d, "dones")?,
-        bootstrap: array(d, "bootstrap")?,
-        last_values: array(d, "last_values")?,
+        transitions: Rollout {
+            envs,
+            steps,
+            obs_dim,
+            act_dim: NUM_JOINTS,
+            obs,
+            actions: array(d, "actions")?,
+            log_probs: array(d, "log_probs")?,
+            values: array(d, "values")?,
+            rewards,
+            dones: array(d, "dones")?,
+            bootstrap: array(d, "bootstrap")?,
+            last_values: array(d, "last_values")?,
+        },
         stats: RolloutStats {
             episodes: stat("episodes")?.extract()?,
             return_sum: stat("return_sum")?.extract()?,

@@ -59,29 +59,14 @@ pub fn stream_seed(seed: u64, update: u64, stream: u64) -> u64 {
     z ^ (z >> 31)
 }
 
-/// One worker's share of a rollout: its environments' transitions, time-major over
-/// those environments. [`collect`] runs one per thread here; a distributed trainer
-/// runs them on other machines ([`collect_part`]) and joins them with [`assemble`].
-#[derive(Clone, Debug, Default, PartialEq)]
+/// One worker's share of a rollout: its environments' transitions (a [`Rollout`] of
+/// its own, time-major over those environments) and what it measured. [`collect`] runs
+/// one per thread here; a distributed trainer runs them on other machines
+/// ([`collect_part`]) and joins them with [`assemble`].
+#[derive(Clone, Debug, PartialEq)]
 pub struct RolloutPart {
-    /// Environments in the part.
-    pub envs: usize,
-    /// Observations, `steps * envs * obs_dim`.
-    pub obs: Vec<f32>,
-    /// Raw sampled actions, `steps * envs * NUM_JOINTS`.
-    pub actions: Vec<f32>,
-    /// Their log-probabilities, `steps * envs`.
-    pub log_probs: Vec<f32>,
-    /// The critic's values, `steps * envs`.
-    pub values: Vec<f32>,
-    /// Scaled rewards, `steps * envs`.
-    pub rewards: Vec<f32>,
-    /// Whether the episode ended at the step, `steps * envs`.
-    pub dones: Vec<bool>,
-    /// The value of the next state where an episode was cut by its time limit, else 0.
-    pub bootstrap: Vec<f32>,
-    /// The critic's values of the states after the last step, `envs`.
-    pub last_values: Vec<f32>,
+    /// The part's transitions.
+    pub transitions: Rollout,
     /// What the part measured.
     pub stats: RolloutStats,
 }
@@ -137,36 +122,28 @@ pub fn assemble(
     let n_envs = cfg.run.envs;
     let steps = cfg.steps_per_env();
     let obs_dim = cfg.task.observation().len();
-    let envs: usize = parts.iter().map(|p| p.envs).sum();
+    let envs: usize = parts.iter().map(|p| p.transitions.envs).sum();
     if envs != n_envs {
         return Err(TrainError::Ppo(format!(
             "rollout parts hold {envs} environments, the config {n_envs}"
         )));
     }
     for (w, p) in parts.iter().enumerate() {
-        let m = steps * p.envs;
-        let sizes = [
-            (p.obs.len(), m * obs_dim),
-            (p.actions.len(), m * NUM_JOINTS),
-            (p.log_probs.len(), m),
-            (p.values.len(), m),
-            (p.rewards.len(), m),
-            (p.dones.len(), m),
-            (p.bootstrap.len(), m),
-            (p.last_values.len(), p.envs),
-        ];
-        if sizes.iter().any(|(got, want)| got != want) {
+        let r = &p.transitions;
+        if (r.steps, r.obs_dim, r.act_dim) != (steps, obs_dim, NUM_JOINTS) {
             return Err(TrainError::Ppo(format!(
-                "rollout part {w} ({} environments) does not hold {steps} steps of this config's task",
-                p.envs
+                "rollout part {w} holds {} steps of {} observations and {} actions; this config's task {steps}, {obs_dim} and {NUM_JOINTS}",
+                r.steps, r.obs_dim, r.act_dim
             )));
         }
+        r.validate()
+            .map_err(|e| TrainError::Ppo(format!("rollout part {w}: {e}")))?;
     }
     let mut rollout = Rollout::new(n_envs, steps, obs_dim, NUM_JOINTS);
     let mut stats = RolloutStats::default();
     // interleave the workers' time-major parts into one time-major rollout
     for t in 0..steps {
-        for p in parts {
+        for p in parts.iter().map(|p| &p.transitions) {
             let (a, b) = (t * p.envs, (t + 1) * p.envs);
             rollout
                 .obs
@@ -182,7 +159,9 @@ pub fn assemble(
         }
     }
     for p in parts {
-        rollout.last_values.extend_from_slice(&p.last_values);
+        rollout
+            .last_values
+            .extend_from_slice(&p.transitions.last_values);
         stats.merge(&p.stats);
     }
     Ok((rollout, stats))
@@ -221,15 +200,7 @@ pub fn collect_part(
         .collect::<Result<_, _>>()
         .map_err(|e| TrainError::Sim(e.to_string()))?;
     let mut part = RolloutPart {
-        envs: n,
-        obs: Vec::with_capacity(steps * n * obs_dim),
-        actions: Vec::with_capacity(steps * n * NUM_JOINTS),
-        log_probs: Vec::with_capacity(steps * n),
-        values: Vec::with_capacity(steps * n),
-        rewards: Vec::with_capacity(steps * n),
-        dones: Vec::with_capacity(steps * n),
-        bootstrap: Vec::with_capacity(steps * n),
-        last_values: Vec::new(),
+        transitions: Rollout::new(n, steps, obs_dim, NUM_JOINTS),
         stats: RolloutStats::default(),
     };
     let mut returns = vec![0.0f64; n];
@@ -245,17 +216,19 @@ pub fn collect_part(
             .act(&obs, n, &mut rng)
             .map_err(|e| TrainError::Ppo(e.to_string()))?;
         part.stats.inference_s += t0.elapsed().as_secs_f64();
-        part.obs.extend_from_slice(&obs);
-        part.actions.extend_from_slice(&actions);
-        part.log_probs.extend_from_slice(&log_probs);
-        part.values.extend_from_slice(&values);
+        part.transitions.obs.extend_from_slice(&obs);
+        part.transitions.actions.extend_from_slice(&actions);
+        part.transitions.log_probs.extend_from_slice(&log_probs);
+        part.transitions.values.extend_from_slice(&values);
         for (i, env) in envs.iter_mut().enumerate() {
             let t1 = Instant::now();
             let out = env.step(&actions[i * NUM_JOINTS..(i + 1) * NUM_JOINTS]);
             part.stats.physics_s += t1.elapsed().as_secs_f64();
             returns[i] += out.reward.total;
-            part.rewards.push(out.reward.total as f32 * scale);
-            part.dones.push(out.done);
+            part.transitions
+                .rewards
+                .push(out.reward.total as f32 * scale);
+            part.transitions.dones.push(out.done);
             let mut boot = 0.0;
             if out.done {
                 if out.truncated {
@@ -278,13 +251,13 @@ pub fn collect_part(
                     .map_err(|e| TrainError::Sim(e.to_string()))?;
                 part.stats.physics_s += t2.elapsed().as_secs_f64();
             }
-            part.bootstrap.push(boot);
+            part.transitions.bootstrap.push(boot);
         }
     }
     for (i, env) in envs.iter_mut().enumerate() {
         env.observe(&mut obs[i * obs_dim..(i + 1) * obs_dim]);
     }
-    part.last_values = ppo
+    part.transitions.last_values = ppo
         .values(&obs, n)
         .map_err(|e| TrainError::Ppo(e.to_string()))?;
     part.stats.wall_s = start.elapsed().as_secs_f64();
