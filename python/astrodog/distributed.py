@@ -80,22 +80,23 @@ def train(
     """
     import ray
 
-    started_ray = False
-    if not ray.is_initialized():
-        ray.init(address=address, include_dashboard=False, logging_level="warning")
-        started_ray = True
-    elif address is not None:
+    if address is not None and ray.is_initialized():
         raise ValueError("Ray is already initialised: pass address=None")
     urdf_s = None if urdf is None else str(urdf)
+    # the run is opened (config, folder, checkpoint checked) before Ray starts
     trainer = _astrodog.Trainer(str(resolve_config(config)), str(out), steps, resume, force, urdf_s)
-    if actors is None:
-        cpus = int(ray.cluster_resources().get("CPU", 1))
-        actors = max(1, min(cpus, trainer.num_envs))
-    plan = trainer.plan(actors)
-    task = trainer.task()
-    remote_worker = ray.remote(num_cpus=1)(_Worker)
-    workers = [remote_worker.remote(task, urdf_s) for _ in plan]
+    started_ray = not ray.is_initialized()
+    if started_ray:
+        ray.init(address=address, include_dashboard=False, logging_level="warning")
+    workers = []
     try:
+        if actors is None:
+            cpus = int(ray.cluster_resources().get("CPU", 1))
+            actors = max(1, min(cpus, trainer.num_envs))
+        plan = trainer.plan(actors)
+        task = trainer.task()
+        remote_worker = ray.remote(num_cpus=1)(_Worker)
+        workers = [remote_worker.remote(task, urdf_s) for _ in plan]
         while not trainer.done:
             learner = ray.put(trainer.learner())
             update = trainer.update
@@ -146,7 +147,7 @@ def main(argv: Optional[list] = None) -> int:
             force=a.force,
             urdf=a.urdf,
         )
-    except _astrodog.AstrodogError as e:
+    except (_astrodog.AstrodogError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:

@@ -5,6 +5,7 @@ learning test's small task learnt."""
 import csv
 import os
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -128,3 +129,16 @@ def test_bad_input_is_refused_in_one_line(tmp_path):
     trainer.finish()
     with pytest.raises(astrodog.AstrodogError, match="finished"):
         trainer.learner()
+
+
+def test_the_command_line_refuses_bad_input_in_one_line_before_starting_ray(tmp_path):
+    for args, message in [
+        ([str(tmp_path / "none.train.toml"), str(tmp_path / "run")], "cannot read"),
+        ([str(SMALL), str(tmp_path / "run2"), "--actors", "41"], "workers must be in [1, 40]"),
+    ]:
+        p = subprocess.run(
+            [sys.executable, "-m", "astrodog.distributed", *args], capture_output=True, text=True
+        )
+        assert p.returncode == 1, p.stderr
+        lines = p.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], p.stderr
