@@ -3,21 +3,17 @@ env runner, on a local Ray of 2 CPUs: it samples whole episodes of the task's le
 (next-step autoreset as RLlib expects it: a wrong reset protocol shows as episodes of
 another length) and trains. Needs python/requirements-torch.txt."""
 
-import importlib.util
-
 import ray
 
 import astrodog
+from conftest import load_example
 
 ROOT = astrodog.source_root()
 SMALL = ROOT / "tests/train/pitch30.train.toml"
 
 
 def example():
-    spec = importlib.util.spec_from_file_location("rllib_ppo", ROOT / "python/examples/rllib_ppo.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_example("rllib_ppo")
 
 
 def test_rllib_ppo_samples_whole_episodes_and_trains():

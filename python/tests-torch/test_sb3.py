@@ -2,12 +2,11 @@
 learns the learning test's small task: pitch 30 deg to level in 2 s, judged on episodes
 it never trained on, against the zero policy. Needs python/requirements-torch.txt."""
 
-import importlib.util
-
 import numpy as np
 from stable_baselines3.common.vec_env import VecNormalize
 
 import astrodog
+from conftest import load_example
 from astrodog.sb3 import Sb3VecEnv
 
 ROOT = astrodog.source_root()
@@ -15,10 +14,7 @@ SMALL = ROOT / "tests/train/pitch30.train.toml"
 
 
 def example():
-    spec = importlib.util.spec_from_file_location("sb3_ppo", ROOT / "python/examples/sb3_ppo.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_example("sb3_ppo")
 
 
 def test_the_adapter_follows_sb3s_vec_env_contract():
