@@ -58,13 +58,17 @@ test('a trajectory of the server folder replays with the 3D view, plots, HUD and
   const [x, y, z, w] = s.trunkQuaternion;
   const dot = Math.abs(w * last.quat_wxyz[0] + x * last.quat_wxyz[1] + y * last.quat_wxyz[2] + z * last.quat_wxyz[3]);
   assert.ok(dot > 0.99999, `the 3D trunk is the file's last attitude: ${dot}`);
-  await page.waitForFunction(() => document.getElementById('hud-mode').textContent.startsWith('FILE'));
-  assert.match(await page.locator('#hud-t').textContent(), /^t = 8\.00/);
+  await page.waitForFunction(
+    () => document.getElementById('hud-mode').textContent.startsWith('FILE') && /^t = 8\.00/.test(document.getElementById('hud-t').textContent),
+    null,
+    { timeout: 5000 },
+  );
   assert.match(await page.locator('#hud-stream').textContent(), /file pitch\.json/);
   // the timeline shows a frame, paused
   await setRange(page, 'timeline', '480');
   s = await waitFor(page, (s) => Math.abs(s.t - 2) < 1e-6 && !s.playing, 'the timeline to show 2 s');
-  assert.equal(await page.locator('#timeline-out').textContent(), '2.00 s');
+  // the label follows with the HUD (every 80 ms of rendering), not at once
+  await page.waitForFunction(() => document.getElementById('timeline-out').textContent === '2.00 s', null, { timeout: 5000 });
   mkdirSync(shotDir, { recursive: true });
   await page.screenshot({ path: path.join(shotDir, 'file-replay.png') });
   assert.deepEqual(browser.pageErrors, []);
