@@ -87,7 +87,7 @@ for _id, _name in ENV_IDS.items():
             id=_id,
             entry_point="astrodog.envs:AstrodogEnv",
             vector_entry_point="astrodog.envs:AstrodogVectorEnv",
-            # the MDP truncates its own episodes at the scenario's duration
+            # the MDP ends its own episodes at the scenario's duration
             disable_env_checker=False,
             kwargs={"config": _name},
         )

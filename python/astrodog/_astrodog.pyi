@@ -103,9 +103,15 @@ class Flight:
     @property
     def decimation(self) -> int: ...
     def observe(
-        self, q: list[float], qd: list[float], quat_wxyz: list[float], body_rate: list[float], previous_action: list[float]
+        self,
+        q: list[float],
+        qd: list[float],
+        quat_wxyz: list[float],
+        body_rate: list[float],
+        previous_action: list[float],
+        t: float = 0.0,
     ) -> npt.NDArray[np.float32]:
-        """The policy's observation of a state, built by astrodog's own code."""
+        """The policy's observation of a state at time `t` (s) since the start, built by astrodog's own code."""
     def targets(self, action: list[float]) -> list[float]:
         """Joint targets (rad) of a normalised action."""
     def euler_deg(self, quat_wxyz: list[float]) -> list[float]: ...

@@ -75,11 +75,12 @@ class AstrodogEnv(_Task, Env):
     """One environment of a training config's task, as ``astrodog train`` steps it.
 
     Observation: ``observation_layout`` (joint angles and speeds, the attitude relative to
-    the target, and, where the config observes them, the gyro and the previous action),
-    float32. Action: 12 values in [-1, 1], one per joint (``astrodog.joint_names()``),
-    mapped onto each joint's range and held for ``decimation`` control steps. Reward: the
-    config's. ``truncated`` at the scenario's duration; ``terminated`` only where the
-    physics blew up. ``info``: ``attitude_error_deg`` (roll, pitch, yaw), ``reward_terms``,
+    the target, and, where the config observes them, the gyro, the previous action and
+    the time left to the landing), float32. Action: 12 values in [-1, 1], one per joint
+    (``astrodog.joint_names()``), mapped onto each joint's range and held for
+    ``decimation`` control steps. Reward: the config's. ``truncated`` at the scenario's
+    duration, except for a config that observes the time left: its episode ends there
+    (``terminated``: the landing); ``terminated`` also where the physics blew up. ``info``: ``attitude_error_deg`` (roll, pitch, yaw), ``reward_terms``,
     ``self_collision``, ``blew_up``, ``t``.
 
     ``reset(seed=s)`` draws the episode as the trainer's environment does from a

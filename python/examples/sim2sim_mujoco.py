@@ -164,6 +164,7 @@ def fly(flight: astrodog.Flight, session: ort.InferenceSession, urdf: Path, inte
                 data.qpos[3:7].tolist(),
                 data.qvel[3:6].tolist(),
                 previous.tolist(),
+                step / sc["control_hz"],
             )
             (action,) = session.run(["action"], {"obs": obs[None].astype(np.float32)})
             previous = np.clip(action[0], -1.0, 1.0).astype(np.float32)

@@ -211,7 +211,7 @@ def onnx_session(policy, path):
 
 
 def test_an_exported_onnx_policy_acts_as_astrodog_does_in_onnxruntime(tmp_path):
-    for name, config in [("pitch", "pitch"), ("robust.stage1", "robust")]:
+    for name, config in [("pitch", "pitch"), ("robust.stage2", "robust.stage2")]:
         policy = astrodog.Policy(ROOT / f"policies/{name}.safetensors")
         session = onnx_session(policy, tmp_path / f"{name}.onnx")
         # 1,000 observations of real episodes of the policy's task, acted on by the policy

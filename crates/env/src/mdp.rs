@@ -52,7 +52,8 @@ impl AttitudeEncoding {
 }
 
 /// What the observation holds: always `q` (12), `qd` (12) and the attitude relative to
-/// the goal; optionally the trunk's body rate (a gyro, 3) and the previous action (12).
+/// the goal; optionally the trunk's body rate (a gyro, 3), the previous action (12) and
+/// the time left to the landing (1), in that order.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct ObservationSpec {
     /// How the attitude is encoded.
@@ -61,6 +62,8 @@ pub struct ObservationSpec {
     pub body_rate: bool,
     /// The previous decision's normalised action (clipped to [-1, 1]; 0 at the start).
     pub previous_action: bool,
+    /// The time left (s) to the scenario's end, the landing ([`Sensed::time_left`]).
+    pub time_left: bool,
 }
 
 impl ObservationSpec {
@@ -78,6 +81,7 @@ impl ObservationSpec {
             + self.attitude.len()
             + if self.body_rate { 3 } else { 0 }
             + if self.previous_action { NUM_JOINTS } else { 0 }
+            + usize::from(self.time_left)
     }
 
     /// Always false: an observation has values.
@@ -97,6 +101,9 @@ impl ObservationSpec {
         if self.previous_action {
             s.push_str(", previous action[12] (normalised, clipped)");
         }
+        if self.time_left {
+            s.push_str(", time left to the landing[1] s");
+        }
         s
     }
 
@@ -104,7 +111,8 @@ impl ObservationSpec {
     /// senses: joint angles within their limits and joint speeds within the URDF's
     /// speed limit (both widened by half a radian, and radian a second, for sensor
     /// noise), attitude values within +-pi (Euler) or +-1 (rotation matrix columns), a
-    /// gyro within +-100 rad/s, previous actions within +-1. For spaces of RL
+    /// gyro within +-100 rad/s, previous actions within +-1, the time left within
+    /// [0, 3600] s. For spaces of RL
     /// libraries (Gymnasium's `Box`).
     pub fn bounds(&self, robot: &Robot) -> (Vec<f32>, Vec<f32>) {
         let mut lo = Vec::with_capacity(self.len());
@@ -132,6 +140,10 @@ impl ObservationSpec {
         if self.previous_action {
             push(NUM_JOINTS, 1.0);
         }
+        if self.time_left {
+            lo.push(0.0);
+            hi.push(3600.0);
+        }
         (lo, hi)
     }
 
@@ -157,6 +169,10 @@ impl ObservationSpec {
             for (o, a) in out[k..k + NUM_JOINTS].iter_mut().zip(previous) {
                 *o = a.clamp(-1.0, 1.0);
             }
+            k += NUM_JOINTS;
+        }
+        if self.time_left {
+            out[k] = sensed.time_left as f32;
         }
     }
 }
@@ -274,9 +290,15 @@ pub struct TaskConfig {
     /// attitude (off by default: the seed's observation).
     #[serde(default)]
     pub observe_body_rate: bool,
-    /// Observe the previous decision's action after everything else (off by default).
+    /// Observe the previous decision's action after the gyro (off by default).
     #[serde(default)]
     pub observe_previous_action: bool,
+    /// Observe the time left to the landing (the scenario's end, s) after everything
+    /// else (off by default). With it, the episode's end is part of what the policy
+    /// sees, so the MDP ends there (terminal, not a time limit to bootstrap through;
+    /// Pardo et al. 2018, "Time limits in reinforcement learning").
+    #[serde(default)]
+    pub observe_time_left: bool,
 }
 
 impl TaskConfig {
@@ -286,6 +308,7 @@ impl TaskConfig {
             attitude: self.attitude_encoding,
             body_rate: self.observe_body_rate,
             previous_action: self.observe_previous_action,
+            time_left: self.observe_time_left,
         }
     }
 }
@@ -730,11 +753,14 @@ impl MdpEnv {
             }
         }
         let reward = sum.scale(1.0 / n as f64);
-        let truncated = self.stepper.steps() >= self.max_steps;
+        let done = self.stepper.steps() >= self.max_steps;
+        // the landing: the scenario's end, which a policy observing the time sees coming
+        let landed =
+            self.task.observe_time_left && self.stepper.steps() >= self.scenario.num_steps();
         StepOutcome {
             reward,
-            done: truncated,
-            truncated,
+            done,
+            truncated: done && !landed,
             blew_up: false,
         }
     }
@@ -813,6 +839,7 @@ mod tests {
     fn the_body_rate_and_the_previous_action_follow_the_attitude_when_asked_for() {
         let sensed = Sensed {
             t: 0.0,
+            time_left: 2.5,
             q: std::array::from_fn(|k| k as f64 * 0.1),
             qd: std::array::from_fn(|k| -(k as f64)),
             attitude: UnitQuaternion::identity(),
@@ -843,6 +870,18 @@ mod tests {
         let mut c = vec![0.0f32; 42];
         only_action.write(&sensed, &goal, &previous, &mut c);
         assert_eq!(&c[30..], &clipped[..]);
+        let timed = ObservationSpec {
+            time_left: true,
+            ..full
+        };
+        assert_eq!(timed.len(), 46);
+        assert!(timed.layout().ends_with("time left to the landing[1] s"));
+        let mut d = vec![0.0f32; 46];
+        timed.write(&sensed, &goal, &previous, &mut d);
+        assert_eq!(&d[..45], &b[..], "the time after everything else");
+        assert_eq!(d[45], 2.5);
+        let (lo, hi) = timed.bounds(&Robot::a1());
+        assert_eq!((lo.len(), lo[45], hi[45]), (46, 0.0, 3600.0));
     }
 
     #[test]
@@ -895,6 +934,7 @@ mod tests {
             perturb: PerturbRanges::default(),
             observe_body_rate: false,
             observe_previous_action: false,
+            observe_time_left: false,
         };
         (sc, task)
     }
@@ -929,6 +969,45 @@ mod tests {
             }
         }
         assert_eq!((n, coarse.steps()), (6, 24));
+    }
+
+    #[test]
+    fn a_task_observing_the_time_left_sees_it_fall_and_ends_at_the_landing() {
+        use rand::SeedableRng;
+        let robot = Robot::a1();
+        let rc = RewardConfig::default();
+        for observe in [false, true] {
+            let (sc, mut task) = short_task(4);
+            task.observe_time_left = observe;
+            let spec = task.observation();
+            assert_eq!(spec.len(), 27 + usize::from(observe));
+            let mut env = MdpEnv::new(
+                &robot,
+                &sc,
+                &task,
+                &rc,
+                &mut rand_chacha::ChaCha8Rng::seed_from_u64(3),
+            )
+            .unwrap();
+            let mut obs = vec![0.0f32; spec.len()];
+            let action = [0.2f32; NUM_JOINTS];
+            for k in 0..6 {
+                env.observe(&mut obs);
+                if observe {
+                    // 0.1 s, one decision (4 steps at 240 Hz) each
+                    let left = 0.1 - k as f64 * 4.0 / 240.0;
+                    assert!(
+                        (obs[27] as f64 - left).abs() < 1e-6,
+                        "{} at decision {k}",
+                        obs[27]
+                    );
+                }
+                let out = env.step(&action);
+                assert_eq!(out.done, k == 5);
+                // the time limit is a truncation unless the policy sees it coming
+                assert_eq!(out.truncated, k == 5 && !observe);
+            }
+        }
     }
 
     #[test]

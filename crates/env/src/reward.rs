@@ -58,6 +58,18 @@ pub struct RewardConfig {
     /// price the whole maneuver's effort, are never gated. 0 (the default): no gate.
     #[serde(default)]
     pub landing_gate_deg: f64,
+    /// With a positive value (s), the rest-state terms act only in this last stretch
+    /// of the episode (time left to the scenario's end at most this), where the
+    /// landing verdict is judged: before it the legs are free to move. 0 (the default):
+    /// all episode long.
+    #[serde(default)]
+    pub landing_window_s: f64,
+    /// Times the mean squared joint speed (rad^2/s^2) in the landing window only (all
+    /// episode long without one), never gated by the attitude: a negative weight asks
+    /// for still legs at the landing, and leaving the goal cannot escape it (as it can
+    /// a gated penalty). 0 (the default): off.
+    #[serde(default)]
+    pub landing_joint_speed: f64,
 }
 
 impl Default for RewardConfig {
@@ -74,6 +86,8 @@ impl Default for RewardConfig {
             stillness: 0.0,
             stillness_scale_radps: default_stillness_scale(),
             landing_gate_deg: 0.0,
+            landing_window_s: 0.0,
+            landing_joint_speed: 0.0,
         }
     }
 }
@@ -99,6 +113,8 @@ impl RewardConfig {
             self.stillness,
             self.stillness_scale_radps,
             self.landing_gate_deg,
+            self.landing_window_s,
+            self.landing_joint_speed,
         ];
         if !all.iter().all(|w| w.is_finite()) {
             return Err("reward: every weight must be finite".into());
@@ -109,6 +125,9 @@ impl RewardConfig {
         if self.landing_gate_deg < 0.0 {
             return Err("reward: landing_gate_deg must be at least 0".into());
         }
+        if self.landing_window_s < 0.0 {
+            return Err("reward: landing_window_s must be at least 0".into());
+        }
         Ok(())
     }
 }
@@ -118,6 +137,8 @@ impl RewardConfig {
 pub struct RewardInput<'a> {
     /// The trunk's true attitude.
     pub attitude: &'a UnitQuaternion<f64>,
+    /// Time left (s) to the scenario's end after this step.
+    pub time_left: f64,
     /// Whether any link pair is in contact.
     pub any_contact: bool,
     /// Drive torques (N m).
@@ -198,6 +219,7 @@ impl RewardState {
     pub fn compute(&mut self, input: &RewardInput<'_>) -> RewardTerms {
         let RewardInput {
             attitude,
+            time_left,
             any_contact,
             tau,
             qd,
@@ -234,7 +256,8 @@ impl RewardState {
             None => 0.0,
         };
         let c = &self.cfg;
-        let mean_sq = if c.joint_speed != 0.0 || c.stillness != 0.0 {
+        let mean_sq = if c.joint_speed != 0.0 || c.stillness != 0.0 || c.landing_joint_speed != 0.0
+        {
             qd.iter().map(|v| v * v).sum::<f64>() / NUM_JOINTS as f64
         } else {
             0.0
@@ -252,13 +275,22 @@ impl RewardState {
         };
         let action_rate = c.action_rate * action_change;
         let stance = c.stance * feet_under as f64 / 4.0;
-        let gate = if c.landing_gate_deg > 0.0 {
+        let in_window = c.landing_window_s <= 0.0 || time_left <= c.landing_window_s + 1e-9;
+        let window_speed = if in_window {
+            c.landing_joint_speed * mean_sq
+        } else {
+            0.0
+        };
+        let gate = if !in_window {
+            0.0
+        } else if c.landing_gate_deg > 0.0 {
             let x = e.norm() / c.landing_gate_deg.to_radians();
             (-x * x).exp()
         } else {
             1.0
         };
-        let landing = (joint_speed + stance + stillness) * gate + power + action_rate;
+        let landing =
+            (joint_speed + stance + stillness) * gate + window_speed + power + action_rate;
         RewardTerms {
             attitude: attitude_terms,
             self_collision,
@@ -274,7 +306,7 @@ impl RewardState {
     }
 
     /// The terms for a frame, by name, with their sum under `total`; `feet_under` and
-    /// `action_change` as in [`RewardInput`].
+    /// `action_change` as in [`RewardInput`], the frame taken as in the landing window.
     pub fn terms(
         &mut self,
         frame: &Frame,
@@ -285,6 +317,8 @@ impl RewardState {
         let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
         self.compute(&RewardInput {
             attitude: &q,
+            // a frame on its own: as if in the landing window
+            time_left: 0.0,
             any_contact: !frame.self_collisions.is_empty(),
             tau: &frame.tau,
             qd: &frame.qd,
@@ -442,6 +476,7 @@ mod tests {
         fn input<'a>(q: &'a UnitQuaternion<f64>, tau: &'a [f64; NUM_JOINTS]) -> RewardInput<'a> {
             RewardInput {
                 attitude: q,
+                time_left: 0.0,
                 any_contact: false,
                 tau,
                 qd: tau,
@@ -478,6 +513,7 @@ mod tests {
         let q = UnitQuaternion::identity();
         let input = RewardInput {
             attitude: &q,
+            time_left: 0.0,
             any_contact: false,
             tau: &tau,
             qd: &qd,
@@ -542,6 +578,58 @@ mod tests {
             ..input
         });
         assert!((t.landing - (-0.001 * 72.0 - 0.1 * 0.5)).abs() < 1e-12);
+        // with a landing window, the rest-state terms wait for the last stretch; the
+        // effort terms price the whole episode
+        let windowed = RewardConfig {
+            stance: 0.2,
+            power: -0.001,
+            landing_window_s: 1.0,
+            ..RewardConfig::default()
+        };
+        let mut w = RewardState::new(windowed, Goal::from_euler([0.0; 3], false));
+        let early = w.compute(&RewardInput {
+            time_left: 1.5,
+            ..input
+        });
+        assert!(
+            (early.landing + 0.001 * 72.0).abs() < 1e-12,
+            "{}",
+            early.landing
+        );
+        let late = w.compute(&RewardInput {
+            time_left: 1.0,
+            ..input
+        });
+        assert!(
+            (late.landing - (0.2 * 0.75 - 0.001 * 72.0)).abs() < 1e-12,
+            "{}",
+            late.landing
+        );
+        // the window's joint speed penalty is not gated by the attitude
+        let still_at_landing = RewardConfig {
+            landing_joint_speed: -0.1,
+            landing_gate_deg: 10.0,
+            landing_window_s: 1.0,
+            ..RewardConfig::default()
+        };
+        let mut j = RewardState::new(still_at_landing, Goal::from_euler([0.0; 3], false));
+        for (a, left, want) in [(&q, 2.0, 0.0), (&q, 0.5, -0.9), (&far, 0.5, -0.9)] {
+            let got = j
+                .compute(&RewardInput {
+                    attitude: a,
+                    time_left: left,
+                    ..input
+                })
+                .landing;
+            // before the window nothing; in it, at the goal and far from it alike
+            assert!((got - want).abs() < 1e-12, "{got} at {left} s left");
+        }
+        assert!(RewardConfig {
+            landing_window_s: -1.0,
+            ..RewardConfig::default()
+        }
+        .validate()
+        .is_err());
     }
 
     #[test]
@@ -557,6 +645,7 @@ mod tests {
         let mut at = |v: f64| {
             r.compute(&RewardInput {
                 attitude: &q,
+                time_left: 0.0,
                 any_contact: false,
                 tau: &tau,
                 qd: &[v; NUM_JOINTS],

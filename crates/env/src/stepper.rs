@@ -22,6 +22,9 @@ pub const FEET: [&str; 4] = ["FL_foot", "FR_foot", "RL_foot", "RR_foot"];
 pub struct Sensed {
     /// Time (s) since the episode's start.
     pub t: f64,
+    /// Time (s) left to the scenario's end, the landing (never negative): a hop's
+    /// flight time is known from its takeoff, so a controller may plan for it.
+    pub time_left: f64,
     /// Joint angles (rad), canonical order.
     pub q: [f64; NUM_JOINTS],
     /// Joint speeds (rad/s).
@@ -176,8 +179,10 @@ impl Stepper {
                     body_rate[k] += s * normal(&mut self.gyro_noise);
                 }
             }
+            let t = self.sim.time();
             let s = Sensed {
-                t: self.sim.time(),
+                t,
+                time_left: (self.scenario.duration_s - t).max(0.0),
                 q,
                 qd,
                 attitude: att,
@@ -231,6 +236,7 @@ impl Stepper {
         };
         Ok(self.reward.compute(&RewardInput {
             attitude: &self.sim.attitude(),
+            time_left: self.scenario.duration_s - self.sim.time(),
             any_contact: !self.sim.self_contacts().is_empty(),
             tau: &self.sim.pd_torques(),
             qd: &self.sim.joint_velocities(),

@@ -922,6 +922,22 @@ impl Ppo {
         Ok(())
     }
 
+    /// Sets every action dimension's log standard deviation (the action noise) to
+    /// `log_std`; the optimiser's moments start afresh.
+    pub fn set_log_std(&mut self, log_std: f64) -> Result<(), PpoError> {
+        if !log_std.is_finite() {
+            return Err(PpoError::InvalidInput(format!(
+                "log_std {log_std} is not finite"
+            )));
+        }
+        let (actor, critic) = (self.model.actor.clone(), self.model.critic.clone());
+        let mut params = self.model.params.clone();
+        params[actor.n_params() + critic.n_params()..].fill(log_std as f32);
+        self.model = ActorCritic::from_params(actor, critic, params)?;
+        self.adam = Adam::new(self.model.params.len());
+        Ok(())
+    }
+
     /// Freezes the actor (and its log-std and the observation statistics it acts on) or
     /// lets it learn again: while frozen, an update trains the critic alone, as a
     /// warm-started actor's fresh critic needs before its advantages mean anything.

@@ -971,6 +971,12 @@ fn a_warm_start_with_added_inputs_acts_as_the_policy_did_until_it_learns() {
             "{x} against {y}: the added inputs must start unweighted"
         );
     }
+    // the action noise can start lower than the policy's; the mean stays
+    assert_eq!(ppo.model().log_std(), policy.log_std());
+    ppo.set_log_std(-1.6).unwrap();
+    assert!(ppo.model().log_std().iter().all(|&l| l == -1.6f32));
+    assert_eq!(bits(&ppo.act_mean(&long, n).unwrap()), bits(&b));
+    assert!(ppo.set_log_std(f64::NAN).is_err());
     // fewer inputs than the policy, or another hidden width, is refused
     assert!(Ppo::new(OBS - 1, ACT, small(), 1)
         .unwrap()

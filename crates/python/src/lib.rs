@@ -142,6 +142,7 @@ struct Outcome {
     reward: RewardTerms,
     terminated: bool,
     truncated: bool,
+    blew_up: bool,
     attitude_error_deg: [f64; 3],
     self_collision: bool,
     t: f64,
@@ -151,9 +152,11 @@ fn step_env(env: &mut MdpEnv, action: &[f32]) -> Outcome {
     let out = env.step(action);
     Outcome {
         reward: out.reward,
-        // a physics blow-up ends the episode in a state no policy can act from
-        terminated: out.blew_up,
+        // a physics blow-up ends the episode in a state no policy can act from; so does
+        // the landing of a policy that observes the time left to it
+        terminated: out.done && !out.truncated,
         truncated: out.truncated,
+        blew_up: out.blew_up,
         attitude_error_deg: env.attitude_error_deg(),
         self_collision: !env.sim().self_contacts().is_empty(),
         t: env.sim().time(),
@@ -168,7 +171,7 @@ fn info_dict<'py>(py: Python<'py>, o: &Outcome) -> PyResult<Bound<'py, PyDict>> 
     )?;
     d.set_item("reward_terms", terms_dict(py, &o.reward)?)?;
     d.set_item("self_collision", o.self_collision)?;
-    d.set_item("blew_up", o.terminated)?;
+    d.set_item("blew_up", o.blew_up)?;
     d.set_item("t", o.t)?;
     Ok(d)
 }
@@ -295,7 +298,8 @@ impl Env {
         self.task.decimation()
     }
 
-    /// Control steps of an episode (it is truncated there).
+    /// Control steps of an episode (it is truncated there, or, for a task that observes
+    /// the time left, it ends there: the landing).
     #[getter]
     fn max_steps(&self) -> usize {
         self.task.max_steps
@@ -717,7 +721,7 @@ fn reference_rollout<'py>(
         obs.resize(k + n, 0.0);
         env.observe(&mut obs[k..]);
         rewards.push(out.reward.total);
-        terminated.push(out.blew_up);
+        terminated.push(out.done && !out.truncated);
         truncated.push(out.truncated);
         if out.done {
             break;
@@ -1113,8 +1117,11 @@ impl Flight {
     }
 
     /// The policy's observation of a state: joint angles and speeds, the trunk's
-    /// attitude (w x y z, world frame), its body rate (trunk frame, rad/s) and the
-    /// previous normalised action.
+    /// attitude (w x y z, world frame), its body rate (trunk frame, rad/s), the
+    /// previous normalised action and the time `t` (s) since the episode's start (the
+    /// time left to the scenario's end is observed by policies that ask for it).
+    #[pyo3(signature = (q, qd, quat_wxyz, body_rate, previous_action, t = 0.0))]
+    #[allow(clippy::too_many_arguments)]
     fn observe<'py>(
         &self,
         py: Python<'py>,
@@ -1123,13 +1130,18 @@ impl Flight {
         quat_wxyz: Vec<f64>,
         body_rate: Vec<f64>,
         previous_action: Vec<f32>,
+        t: f64,
     ) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        if !t.is_finite() {
+            return Err(PyValueError::new_err("t must be finite"));
+        }
         let rate: [f64; 3] = body_rate
             .as_slice()
             .try_into()
             .map_err(|_| PyValueError::new_err("body_rate has 3 values"))?;
         let sensed = Sensed {
-            t: 0.0,
+            t,
+            time_left: (self.scenario.duration_s - t).max(0.0),
             q: joints(&q, "q")?,
             qd: joints(&qd, "qd")?,
             attitude: quat(&quat_wxyz)?,

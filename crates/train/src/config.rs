@@ -51,6 +51,11 @@ pub struct RunConfig {
     /// nothing yet (0, the default: none).
     #[serde(default)]
     pub critic_warmup_updates: u64,
+    /// With `init_policy`: the action noise's log standard deviation (every action
+    /// dimension) starts at this instead of the policy's own, so that a fine-tune can
+    /// explore less than the run it starts from (None, the default: the policy's).
+    #[serde(default)]
+    pub init_log_std: Option<f64>,
 }
 
 fn default_batch() -> usize {
@@ -140,6 +145,14 @@ impl TrainConfig {
         if let Some(x) = r.reward_scale {
             if !(x.is_finite() && x > 0.0) {
                 return Err("run: reward_scale must be positive".into());
+            }
+        }
+        if let Some(x) = r.init_log_std {
+            if r.init_policy.is_none() {
+                return Err("run: init_log_std needs init_policy".into());
+            }
+            if !(x.is_finite() && (-10.0..=3.0).contains(&x)) {
+                return Err(format!("run: init_log_std = {x} must be in [-10, 3]"));
             }
         }
         if r.threads > 256 {

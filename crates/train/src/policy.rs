@@ -245,7 +245,7 @@ impl Checked {
                 )))
             }
         };
-        // policies written before these keys existed observe neither
+        // policies written before these keys existed observe none of them
         let flag = |k: &str| match meta.get(k).map(String::as_str) {
             None | Some("false") => Ok(false),
             Some("true") => Ok(true),
@@ -258,6 +258,7 @@ impl Checked {
             attitude: encoding,
             body_rate: flag("observe_body_rate")?,
             previous_action: flag("observe_previous_action")?,
+            time_left: flag("observe_time_left")?,
         };
         if policy.obs_dim() != spec.len() || policy.act_dim() != NUM_JOINTS {
             return Err(TrainError::Policy(format!(

@@ -219,6 +219,7 @@ pub fn policy_metadata(
     for (key, on) in [
         ("observe_body_rate", obs.body_rate),
         ("observe_previous_action", obs.previous_action),
+        ("observe_time_left", obs.time_left),
     ] {
         if on {
             meta.insert(key.into(), "true".into());
@@ -343,6 +344,10 @@ impl Trainer {
                 ppo.warm_start(&policy, count).map_err(|e| {
                     TrainError::Policy(format!("run.init_policy {}: {e}", path.display()))
                 })?;
+                if let Some(l) = cfg.run.init_log_std {
+                    ppo.set_log_std(l)
+                        .map_err(|e| TrainError::Ppo(e.to_string()))?;
+                }
             }
             let _ = std::fs::remove_file(metrics_path(&opts.out));
             (

@@ -111,6 +111,7 @@ fn bad_configs_and_foreign_checkpoints_are_refused() {
     for (extra, needle) in [
         ("wind = 3\n", "unknown field"),
         ("reward_scale = -1.0\n", "reward_scale"),
+        ("init_log_std = -1.6\n", "init_log_std needs init_policy"),
     ] {
         let cfg = tiny_config(&dir, extra);
         let err = TrainConfig::load(&cfg).unwrap_err().to_string();
