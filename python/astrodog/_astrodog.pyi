@@ -102,6 +102,8 @@ class Flight:
         """Start, target, tolerance, rates, gravity, the drive (kp, kd, effort_nm) and the URDF's limits."""
     @property
     def decimation(self) -> int: ...
+    def decides(self, step: int) -> bool:
+        """Whether the policy decides at control step `step` (every decimation steps, none in its landing hold)."""
     def observe(
         self,
         q: list[float],

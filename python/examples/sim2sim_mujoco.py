@@ -124,7 +124,6 @@ def fly(flight: astrodog.Flight, session: ort.InferenceSession, urdf: Path, inte
     frames = []
     tol = sc["tolerance_deg"]
     within_since = None
-    decimation = flight.decimation
 
     trunk = model.body("trunk").id
     drift = [0.0]
@@ -157,7 +156,7 @@ def fly(flight: astrodog.Flight, session: ort.InferenceSession, urdf: Path, inte
 
     err = frame(0.0)
     for step in range(sc["steps"]):
-        if step % decimation == 0:
+        if flight.decides(step):
             obs = flight.observe(
                 data.qpos[qadr].tolist(),
                 data.qvel[vadr].tolist(),

@@ -32,15 +32,16 @@ def test_check_env_passes_without_warnings():
 
 
 def test_a_seeded_episode_gives_the_rust_envs_transitions_bit_for_bit():
-    # the robust task: tumbling starts over SO(3), every perturbation drawn, gyro and
-    # previous action observed, decimation 8
+    # the robust task: tumbling starts over SO(3), every perturbation drawn, gyro,
+    # previous action and time left observed (so its episode ends at the landing,
+    # terminated), decimation 8
     for config, seed in [(SMALL, 7), (astrodog.resolve_config("robust"), 123)]:
         env = astrodog.make_env(config)
         acts = actions(env._core.max_steps, seed)
         obs, _ = env.reset(seed=seed)
         got_obs, got_rew, got_term, got_trunc = [obs], [], [], []
         for a in acts:
-            obs, r, term, trunc, _ = env.step(a)
+            obs, r, term, trunc, info = env.step(a)
             got_obs.append(obs)
             got_rew.append(r)
             got_term.append(term)
@@ -48,7 +49,9 @@ def test_a_seeded_episode_gives_the_rust_envs_transitions_bit_for_bit():
             if term or trunc:
                 break
         ref_obs, ref_rew, ref_term, ref_trunc = astrodog.reference_rollout(str(config), seed, acts)
-        assert got_trunc[-1] and ref_trunc[-1], "the episode ran to its time limit"
+        ends = "terminated" if "robust" in str(config) else "truncated"
+        last = {"terminated": (got_term[-1], ref_term[-1]), "truncated": (got_trunc[-1], ref_trunc[-1])}[ends]
+        assert all(last) and not info["blew_up"], f"the episode ran to its end, {ends}"
         assert all(env.observation_space.contains(o) for o in got_obs), "within the space's bounds"
         assert np.array_equal(np.stack(got_obs), ref_obs)
         assert np.array_equal(np.array(got_rew), ref_rew)

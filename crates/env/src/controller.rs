@@ -16,6 +16,11 @@ pub trait Controller {
     fn decimation(&self) -> usize {
         1
     }
+    /// The landing hold (s): in the episode's last this many seconds no new decision
+    /// is asked for and the drive holds the last targets (0: none).
+    fn hold_last_s(&self) -> f64 {
+        0.0
+    }
 }
 
 /// The built-in zero-action policy: the normalised action 0 on every joint, which the

@@ -299,6 +299,13 @@ pub struct TaskConfig {
     /// Pardo et al. 2018, "Time limits in reinforcement learning").
     #[serde(default)]
     pub observe_time_left: bool,
+    /// The landing hold (s, 0 by default: none): in the episode's last this many
+    /// seconds the policy makes no new decision and the drive holds its last targets,
+    /// legs still for the touchdown; the policy's last decision before it is one
+    /// transition that lasts to the end (its reward the hold's, summed per decision).
+    /// The policy file records it, and every command holds the same way.
+    #[serde(default)]
+    pub hold_last_s: f64,
 }
 
 impl TaskConfig {
@@ -552,6 +559,12 @@ impl TaskConfig {
         if self.max_steps == 0 {
             return bad("max_steps must be positive".into());
         }
+        if !(self.hold_last_s.is_finite() && self.hold_last_s >= 0.0) {
+            return bad(format!(
+                "hold_last_s = {} must be at least 0",
+                self.hold_last_s
+            ));
+        }
         if !(1..=240).contains(&self.decimation) {
             return bad(format!(
                 "decimation = {} must be in [1, 240] control steps per decision",
@@ -647,7 +660,8 @@ impl MdpEnv {
             reward_cfg: reward.clone(),
             start_deg: episode.initial.attitude_deg,
             target_deg: episode.target.attitude_deg,
-            stepper: Stepper::new(sim, episode, reward.clone(), task.decimation),
+            stepper: Stepper::new(sim, episode, reward.clone(), task.decimation)
+                .holding_last(task.hold_last_s),
             max_steps,
             previous_action: [0.0; NUM_JOINTS],
         })
@@ -712,7 +726,8 @@ impl MdpEnv {
         let sim = episode.build_sim(&self.robot, fidelity)?;
         self.start_deg = episode.initial.attitude_deg;
         self.target_deg = episode.target.attitude_deg;
-        self.stepper = Stepper::new(sim, episode, self.reward_cfg.clone(), self.task.decimation);
+        self.stepper = Stepper::new(sim, episode, self.reward_cfg.clone(), self.task.decimation)
+            .holding_last(self.task.hold_last_s);
         self.previous_action = [0.0; NUM_JOINTS];
         Ok(())
     }
@@ -726,8 +741,11 @@ impl MdpEnv {
     }
 
     /// Applies a normalised action for one policy decision: `decimation` control steps
-    /// (fewer if the episode ends first) with the targets held. The reward is the mean
-    /// of those steps' rewards, so its scale does not depend on the decimation.
+    /// (fewer if the episode ends first, to the end in the landing hold) with the
+    /// targets held. The reward is the mean of those steps' rewards, so its scale does
+    /// not depend on the decimation; a decision that lasts through the landing hold
+    /// earns the hold's rewards summed per `decimation` steps (as the decisions it
+    /// replaces would have).
     pub fn step(&mut self, action: &[f32]) -> StepOutcome {
         self.stepper.decide(action_to_targets(&self.robot, action));
         for (p, a) in self.previous_action.iter_mut().zip(action) {
@@ -752,7 +770,7 @@ impl MdpEnv {
                 break;
             }
         }
-        let reward = sum.scale(1.0 / n as f64);
+        let reward = sum.scale(1.0 / n.min(self.task.decimation.max(1)) as f64);
         let done = self.stepper.steps() >= self.max_steps;
         // the landing: the scenario's end, which a policy observing the time sees coming
         let landed =
@@ -935,6 +953,7 @@ mod tests {
             observe_body_rate: false,
             observe_previous_action: false,
             observe_time_left: false,
+            hold_last_s: 0.0,
         };
         (sc, task)
     }
@@ -1008,6 +1027,50 @@ mod tests {
                 assert_eq!(out.truncated, k == 5 && !observe);
             }
         }
+    }
+
+    #[test]
+    fn the_landing_hold_is_one_last_transition_earning_the_holds_rewards() {
+        use rand::SeedableRng;
+        let robot = Robot::a1();
+        let rc = RewardConfig::default();
+        let (sc, plain) = short_task(4);
+        let held = TaskConfig {
+            hold_last_s: 0.05,
+            ..plain.clone()
+        };
+        let rng = || rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let mut a = MdpEnv::new(&robot, &sc, &plain, &rc, &mut rng()).unwrap();
+        let mut b = MdpEnv::new(&robot, &sc, &held, &rc, &mut rng()).unwrap();
+        let act: [f32; NUM_JOINTS] = std::array::from_fn(|k| (k as f32 * 0.3).cos() * 0.5);
+        // 24 steps, the hold from step 12: decisions at steps 0 and 4 as without it,
+        // then the one at step 8 lasts to the end
+        for _ in 0..2 {
+            assert_eq!(a.step(&act).reward, b.step(&act).reward);
+        }
+        let mut rest = RewardTerms::default();
+        for _ in 0..4 {
+            rest = rest.add(&a.step(&act).reward);
+        }
+        let out = b.step(&act);
+        assert!(out.done && b.steps() == 24);
+        assert_eq!(
+            a.sim().joint_positions(),
+            b.sim().joint_positions(),
+            "the same targets held"
+        );
+        assert!(
+            (out.reward.total - rest.total).abs() < 1e-9,
+            "{} against {}",
+            out.reward.total,
+            rest.total
+        );
+        let bad = TaskConfig {
+            hold_last_s: -1.0,
+            ..plain
+        };
+        let err = bad.validate(Path::new(".")).unwrap_err().to_string();
+        assert!(err.contains("hold_last_s"), "{err}");
     }
 
     #[test]

@@ -102,12 +102,7 @@ pub fn run_episode(
         .sim
         .take()
         .ok_or_else(|| SimError::Config("this episode has already run".into()))?;
-    let mut stepper = Stepper::new(
-        sim,
-        episode.scenario.clone(),
-        reward,
-        controller.decimation(),
-    );
+    let mut stepper = Stepper::for_controller(sim, episode.scenario.clone(), reward, controller);
     run_stepper(&mut stepper, controller, sinks)
 }
 

@@ -35,6 +35,24 @@ pub struct Sensed {
     pub body_rate: Vector3<f64>,
 }
 
+/// The control step from which a landing hold of `hold_s` seconds holds the targets in
+/// an episode of `num_steps` steps at `control_hz` (`usize::MAX` without a hold).
+pub fn hold_start(num_steps: usize, control_hz: f64, hold_s: f64) -> usize {
+    let steps = (hold_s * control_hz).round();
+    if steps >= 1.0 {
+        num_steps.saturating_sub(steps as usize)
+    } else {
+        usize::MAX
+    }
+}
+
+/// Whether control step `tick` starts with a new decision: every `decimation` steps,
+/// none from `hold_from` on (the first step always decides). Every stepping loop,
+/// astrodog's and another simulator's, decides by this.
+pub fn decides_at(tick: usize, decimation: usize, hold_from: usize) -> bool {
+    tick % decimation.max(1) == 0 && (tick == 0 || tick < hold_from)
+}
+
 /// A standard normal draw (Box-Muller), so that noise needs no further dependency.
 fn normal(rng: &mut ChaCha8Rng) -> f64 {
     let u1: f64 = 1.0 - rng.random::<f64>();
@@ -50,6 +68,8 @@ pub struct Stepper {
     goal: Goal,
     reward: RewardState,
     decimation: usize,
+    /// The control step from which no new decision is made (the landing hold).
+    hold_from: usize,
     tick: usize,
     latency: usize,
     /// Decided targets not yet in effect, oldest first.
@@ -99,6 +119,7 @@ impl Stepper {
             goal,
             reward: rs,
             decimation: decimation.max(1),
+            hold_from: usize::MAX,
             tick: 0,
             in_flight: VecDeque::new(),
             applied: q0,
@@ -108,6 +129,24 @@ impl Stepper {
             feet,
             scenario,
         }
+    }
+
+    /// A stepper for a controller: its decimation and its landing hold.
+    pub fn for_controller(
+        sim: Sim,
+        scenario: Scenario,
+        reward: RewardConfig,
+        controller: &dyn Controller,
+    ) -> Self {
+        Self::new(sim, scenario, reward, controller.decimation())
+            .holding_last(controller.hold_last_s())
+    }
+
+    /// The landing hold: in the last `hold_s` seconds of the scenario no new decision
+    /// is made and the drive holds the last targets (0: no hold).
+    pub fn holding_last(mut self, hold_s: f64) -> Self {
+        self.hold_from = hold_start(self.scenario.num_steps(), self.scenario.control_hz, hold_s);
+        self
     }
 
     /// The simulator.
@@ -137,7 +176,7 @@ impl Stepper {
 
     /// Whether the next control step starts with a new decision.
     pub fn decision_due(&self) -> bool {
-        self.tick % self.decimation == 0
+        decides_at(self.tick, self.decimation, self.hold_from)
     }
 
     /// The targets the drive acts on now (after the latency).
@@ -330,6 +369,49 @@ mod tests {
             assert_eq!(*t, q0);
         }
         assert_eq!(&applied.1[3..], &applied.0[..9]);
+    }
+
+    #[test]
+    fn the_landing_hold_asks_for_no_decision_in_the_last_seconds() {
+        // 0.2 s at 240 Hz: 48 steps; a hold of 0.1 s starts at step 24, so with
+        // decisions every 5 steps the last is at step 20 and its targets hold to the end
+        let mut s = stepper("", 5).holding_last(0.1);
+        let mut c = counter();
+        let mut applied = vec![];
+        for _ in 0..48 {
+            s.control_step(&mut c).unwrap();
+            applied.push(*s.applied_targets());
+        }
+        assert_eq!(c.calls, 5, "decisions at steps 0, 5, 10, 15, 20");
+        assert!(applied[20..].iter().all(|t| *t == applied[20]));
+        assert_ne!(applied[19], applied[20]);
+        assert_eq!(
+            (hold_start(48, 240.0, 0.1), hold_start(48, 240.0, 0.0)),
+            (24, usize::MAX)
+        );
+        assert!(decides_at(0, 5, 0), "the first step always decides");
+        assert!(!decides_at(25, 5, 24) && decides_at(20, 5, 24));
+        // a controller asks for its hold
+        struct Holding(Counter);
+        impl Controller for Holding {
+            fn targets(&mut self, sensed: &Sensed) -> [f64; NUM_JOINTS] {
+                self.0.targets(sensed)
+            }
+            fn describe(&self) -> String {
+                "holding".into()
+            }
+            fn hold_last_s(&self) -> f64 {
+                0.1
+            }
+        }
+        let sc = scenario("");
+        let sim = sc.build_sim(&Robot::a1(), None).unwrap();
+        let mut h = Holding(counter());
+        let mut s = Stepper::for_controller(sim, sc, RewardConfig::default(), &h);
+        for _ in 0..48 {
+            s.control_step(&mut h).unwrap();
+        }
+        assert_eq!(h.0.calls, 24, "every step up to the hold");
     }
 
     #[test]

@@ -900,12 +900,8 @@ fn run<'py>(
         None => None,
     };
     let mut frames = Frames::default();
-    let mut stepper = Stepper::new(
-        sim,
-        sc,
-        RewardConfig::default(),
-        driver.controller().decimation(),
-    );
+    let mut stepper =
+        Stepper::for_controller(sim, sc, RewardConfig::default(), driver.controller());
     // the GIL is released while the runner steps; a Python controller takes it back
     let summary = py.detach(|| {
         let mut sinks: Vec<&mut dyn FrameSink> = vec![&mut frames];
@@ -1010,6 +1006,8 @@ pub struct Flight {
     goal: astrodog_sim::attitude::Goal,
     spec: astrodog_env::ObservationSpec,
     decimation: usize,
+    /// The control step of the landing hold's start (`usize::MAX`: none).
+    hold_from: usize,
 }
 
 fn quat(q: &[f64]) -> PyResult<nalgebra::UnitQuaternion<f64>> {
@@ -1042,6 +1040,7 @@ impl Flight {
             goal: sc.goal(),
             spec: c.observation_spec(),
             decimation: c.decimation(),
+            hold_from: astrodog_env::hold_start(sc.num_steps(), sc.control_hz, c.hold_last_s()),
             robot,
             scenario: sc,
         })
@@ -1114,6 +1113,12 @@ impl Flight {
     #[getter]
     fn decimation(&self) -> usize {
         self.decimation
+    }
+
+    /// Whether the policy decides at control step `step` (every `decimation` steps, and
+    /// none in its landing hold, as astrodog's own stepper decides).
+    fn decides(&self, step: usize) -> bool {
+        astrodog_env::decides_at(step, self.decimation, self.hold_from)
     }
 
     /// The policy's observation of a state: joint angles and speeds, the trunk's

@@ -27,6 +27,8 @@ pub struct PolicyController {
     previous: [f32; NUM_JOINTS],
     /// Control steps per decision (the stepper holds the targets in between).
     decimation: usize,
+    /// The landing hold (s): no decision in the episode's last this many seconds.
+    hold_last_s: f64,
 }
 
 impl PolicyController {
@@ -67,6 +69,7 @@ impl PolicyController {
         Ok(Self {
             policy: c.policy,
             decimation: c.decimation,
+            hold_last_s: c.hold_last_s,
             robot: robot.clone(),
             goal: scenario.goal(),
             spec,
@@ -105,6 +108,10 @@ impl Controller for PolicyController {
 
     fn decimation(&self) -> usize {
         self.decimation
+    }
+
+    fn hold_last_s(&self) -> f64 {
+        self.hold_last_s
     }
 }
 
@@ -200,6 +207,7 @@ struct Checked {
     spec: ObservationSpec,
     control_hz: f64,
     decimation: usize,
+    hold_last_s: f64,
     planar: Option<bool>,
 }
 
@@ -280,6 +288,17 @@ impl Checked {
                 TrainError::Policy(format!("policy {shown}: bad decimation {}", one_line(d)))
             })?,
         };
+        // policies written before the landing hold existed decide to the end
+        let hold_last_s = match meta.get("hold_last_s") {
+            None => 0.0,
+            Some(h) => h
+                .parse::<f64>()
+                .ok()
+                .filter(|h| h.is_finite() && *h >= 0.0)
+                .ok_or_else(|| {
+                    TrainError::Policy(format!("policy {shown}: bad hold_last_s {}", one_line(h)))
+                })?,
+        };
         let planar = match meta.get("planar").map(String::as_str) {
             None => None,
             Some("true") => Some(true),
@@ -297,6 +316,7 @@ impl Checked {
             spec,
             control_hz,
             decimation,
+            hold_last_s,
             planar,
         })
     }

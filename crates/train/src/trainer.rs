@@ -225,6 +225,9 @@ pub fn policy_metadata(
             meta.insert(key.into(), "true".into());
         }
     }
+    if cfg.task.hold_last_s > 0.0 {
+        meta.insert("hold_last_s".into(), cfg.task.hold_last_s.to_string());
+    }
     meta
 }
 
