@@ -104,6 +104,8 @@ class Flight:
     def decimation(self) -> int: ...
     def decides(self, step: int) -> bool:
         """Whether the policy decides at control step `step` (every decimation steps, none in its landing hold)."""
+    def hold_targets(self, step: int) -> Optional[list[float]]:
+        """The joint targets (rad) the landing hold commands at control step `step` (the nominal pose at its start), else None."""
     def observe(
         self,
         q: list[float],

@@ -168,6 +168,8 @@ def fly(flight: astrodog.Flight, session: ort.InferenceSession, urdf: Path, inte
             (action,) = session.run(["action"], {"obs": obs[None].astype(np.float32)})
             previous = np.clip(action[0], -1.0, 1.0).astype(np.float32)
             data.ctrl[:] = flight.targets(previous.tolist())
+        elif (held := flight.hold_targets(step)) is not None:
+            data.ctrl[:] = held
         for _ in range(substeps):
             mujoco.mj_step(model, data)
             clamp_joint_speeds(model, data, vadr, limit, M)

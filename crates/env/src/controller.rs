@@ -2,7 +2,7 @@
 
 use astrodog_sim::{Robot, Script, NUM_JOINTS};
 
-use crate::stepper::Sensed;
+use crate::stepper::{Hold, Sensed};
 
 /// Chooses joint targets (rad) from what the sensors report. The stepper
 /// ([`crate::Stepper`]) asks it every [`Controller::decimation`] control steps and
@@ -16,10 +16,10 @@ pub trait Controller {
     fn decimation(&self) -> usize {
         1
     }
-    /// The landing hold (s): in the episode's last this many seconds no new decision
-    /// is asked for and the drive holds the last targets (0: none).
-    fn hold_last_s(&self) -> f64 {
-        0.0
+    /// The landing hold: in the episode's last seconds no new decision is asked for
+    /// and the drive holds a pose (by default none).
+    fn hold(&self) -> Hold {
+        Hold::default()
     }
 }
 

@@ -12,7 +12,7 @@ use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::reward::{RewardConfig, RewardTerms};
-use crate::stepper::{Sensed, Stepper};
+use crate::stepper::{Hold, HoldPose, Sensed, Stepper};
 
 /// How the observation encodes the trunk attitude (relative to the target).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -300,12 +300,26 @@ pub struct TaskConfig {
     #[serde(default)]
     pub observe_time_left: bool,
     /// The landing hold (s, 0 by default: none): in the episode's last this many
-    /// seconds the policy makes no new decision and the drive holds its last targets,
-    /// legs still for the touchdown; the policy's last decision before it is one
-    /// transition that lasts to the end (its reward the hold's, summed per decision).
-    /// The policy file records it, and every command holds the same way.
+    /// seconds the policy makes no new decision and the drive holds `hold_pose`, legs
+    /// still for the touchdown; the policy's last decision before it is one transition
+    /// that lasts to the end (its reward the hold's, summed per decision). The policy
+    /// file records it, and every command holds the same way.
     #[serde(default)]
     pub hold_last_s: f64,
+    /// What the landing hold holds: `"last"` (the default), the last decision's
+    /// targets, or `"nominal"`, the nominal pose (legs under the body).
+    #[serde(default)]
+    pub hold_pose: HoldPose,
+}
+
+impl TaskConfig {
+    /// The landing hold of this task's episodes.
+    pub fn hold(&self) -> Hold {
+        Hold {
+            seconds: self.hold_last_s,
+            pose: self.hold_pose,
+        }
+    }
 }
 
 impl TaskConfig {
@@ -661,7 +675,7 @@ impl MdpEnv {
             start_deg: episode.initial.attitude_deg,
             target_deg: episode.target.attitude_deg,
             stepper: Stepper::new(sim, episode, reward.clone(), task.decimation)
-                .holding_last(task.hold_last_s),
+                .holding(task.hold()),
             max_steps,
             previous_action: [0.0; NUM_JOINTS],
         })
@@ -727,7 +741,7 @@ impl MdpEnv {
         self.start_deg = episode.initial.attitude_deg;
         self.target_deg = episode.target.attitude_deg;
         self.stepper = Stepper::new(sim, episode, self.reward_cfg.clone(), self.task.decimation)
-            .holding_last(self.task.hold_last_s);
+            .holding(self.task.hold());
         self.previous_action = [0.0; NUM_JOINTS];
         Ok(())
     }
@@ -954,6 +968,7 @@ mod tests {
             observe_previous_action: false,
             observe_time_left: false,
             hold_last_s: 0.0,
+            hold_pose: HoldPose::Last,
         };
         (sc, task)
     }

@@ -10,6 +10,7 @@ use astrodog_sim::{attitude::Goal, Perturbation, Result, Scenario, Sim, NUM_JOIN
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
 
 use crate::controller::Controller;
 use crate::reward::{RewardConfig, RewardInput, RewardState, RewardTerms};
@@ -33,6 +34,37 @@ pub struct Sensed {
     pub attitude: UnitQuaternion<f64>,
     /// Trunk angular velocity in its own frame (rad/s) as a gyro measures it.
     pub body_rate: Vector3<f64>,
+}
+
+/// What the drive holds in the landing hold.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HoldPose {
+    /// The last decision's targets.
+    #[default]
+    Last,
+    /// The nominal pose (the middle of every joint's range: legs under the body).
+    Nominal,
+}
+
+impl HoldPose {
+    /// The name files carry.
+    pub fn name(&self) -> &'static str {
+        match self {
+            HoldPose::Last => "last",
+            HoldPose::Nominal => "nominal",
+        }
+    }
+}
+
+/// The landing hold: in the episode's last `seconds` no new decision is made and the
+/// drive holds `pose`. The default, 0 s, is no hold.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Hold {
+    /// How long before the scenario's end the hold starts (s).
+    pub seconds: f64,
+    /// What the drive holds.
+    pub pose: HoldPose,
 }
 
 /// The control step from which a landing hold of `hold_s` seconds holds the targets in
@@ -70,6 +102,8 @@ pub struct Stepper {
     decimation: usize,
     /// The control step from which no new decision is made (the landing hold).
     hold_from: usize,
+    /// The targets the hold commands at its start (None: the last decision's).
+    hold_targets: Option<[f64; NUM_JOINTS]>,
     tick: usize,
     latency: usize,
     /// Decided targets not yet in effect, oldest first.
@@ -120,6 +154,7 @@ impl Stepper {
             reward: rs,
             decimation: decimation.max(1),
             hold_from: usize::MAX,
+            hold_targets: None,
             tick: 0,
             in_flight: VecDeque::new(),
             applied: q0,
@@ -138,14 +173,21 @@ impl Stepper {
         reward: RewardConfig,
         controller: &dyn Controller,
     ) -> Self {
-        Self::new(sim, scenario, reward, controller.decimation())
-            .holding_last(controller.hold_last_s())
+        Self::new(sim, scenario, reward, controller.decimation()).holding(controller.hold())
     }
 
-    /// The landing hold: in the last `hold_s` seconds of the scenario no new decision
-    /// is made and the drive holds the last targets (0: no hold).
-    pub fn holding_last(mut self, hold_s: f64) -> Self {
-        self.hold_from = hold_start(self.scenario.num_steps(), self.scenario.control_hz, hold_s);
+    /// The landing hold: in the last `hold.seconds` of the scenario no new decision is
+    /// made and the drive holds `hold.pose` (0 s: no hold).
+    pub fn holding(mut self, hold: Hold) -> Self {
+        self.hold_from = hold_start(
+            self.scenario.num_steps(),
+            self.scenario.control_hz,
+            hold.seconds,
+        );
+        self.hold_targets = match hold.pose {
+            HoldPose::Last => None,
+            HoldPose::Nominal => Some(self.sim.robot().nominal_pose()),
+        };
         self
     }
 
@@ -257,6 +299,11 @@ impl Stepper {
     /// line, the oldest in it drives the joints, the simulator steps, and the step's
     /// reward is returned.
     pub fn advance(&mut self) -> Result<RewardTerms> {
+        if self.tick == self.hold_from {
+            if let Some(t) = self.hold_targets {
+                self.decide(t);
+            }
+        }
         self.in_flight.push_back(self.decided);
         if self.in_flight.len() > self.latency {
             self.applied = self.in_flight.pop_front().expect("not empty");
@@ -375,7 +422,10 @@ mod tests {
     fn the_landing_hold_asks_for_no_decision_in_the_last_seconds() {
         // 0.2 s at 240 Hz: 48 steps; a hold of 0.1 s starts at step 24, so with
         // decisions every 5 steps the last is at step 20 and its targets hold to the end
-        let mut s = stepper("", 5).holding_last(0.1);
+        let mut s = stepper("", 5).holding(Hold {
+            seconds: 0.1,
+            pose: HoldPose::Last,
+        });
         let mut c = counter();
         let mut applied = vec![];
         for _ in 0..48 {
@@ -400,8 +450,11 @@ mod tests {
             fn describe(&self) -> String {
                 "holding".into()
             }
-            fn hold_last_s(&self) -> f64 {
-                0.1
+            fn hold(&self) -> Hold {
+                Hold {
+                    seconds: 0.1,
+                    pose: HoldPose::Nominal,
+                }
             }
         }
         let sc = scenario("");
@@ -412,6 +465,11 @@ mod tests {
             s.control_step(&mut h).unwrap();
         }
         assert_eq!(h.0.calls, 24, "every step up to the hold");
+        assert_eq!(
+            *s.applied_targets(),
+            Robot::a1().nominal_pose(),
+            "then the nominal pose"
+        );
     }
 
     #[test]

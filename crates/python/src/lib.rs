@@ -1008,6 +1008,8 @@ pub struct Flight {
     decimation: usize,
     /// The control step of the landing hold's start (`usize::MAX`: none).
     hold_from: usize,
+    /// What the hold commands at its start (None: the last targets held).
+    hold_targets: Option<[f64; NUM_JOINTS]>,
 }
 
 fn quat(q: &[f64]) -> PyResult<nalgebra::UnitQuaternion<f64>> {
@@ -1040,7 +1042,11 @@ impl Flight {
             goal: sc.goal(),
             spec: c.observation_spec(),
             decimation: c.decimation(),
-            hold_from: astrodog_env::hold_start(sc.num_steps(), sc.control_hz, c.hold_last_s()),
+            hold_from: astrodog_env::hold_start(sc.num_steps(), sc.control_hz, c.hold().seconds),
+            hold_targets: match c.hold().pose {
+                astrodog_env::HoldPose::Last => None,
+                astrodog_env::HoldPose::Nominal => Some(robot.nominal_pose()),
+            },
             robot,
             scenario: sc,
         })
@@ -1119,6 +1125,15 @@ impl Flight {
     /// none in its landing hold, as astrodog's own stepper decides).
     fn decides(&self, step: usize) -> bool {
         astrodog_env::decides_at(step, self.decimation, self.hold_from)
+    }
+
+    /// The joint targets (rad) the landing hold commands at control step `step`: the
+    /// nominal pose at the hold's start for a policy that holds it, else None (keep the
+    /// targets in force).
+    fn hold_targets(&self, step: usize) -> Option<Vec<f64>> {
+        self.hold_targets
+            .filter(|_| step == self.hold_from)
+            .map(|t| t.to_vec())
     }
 
     /// The policy's observation of a state: joint angles and speeds, the trunk's

@@ -4,8 +4,8 @@
 use std::path::Path;
 
 use astrodog_env::{
-    action_to_targets, AttitudeEncoding, Controller, ObservationSpec, ScriptController, Sensed,
-    ZeroPolicy,
+    action_to_targets, AttitudeEncoding, Controller, Hold, HoldPose, ObservationSpec,
+    ScriptController, Sensed, ZeroPolicy,
 };
 use astrodog_ppo::Policy;
 use astrodog_sim::{attitude::Goal, Robot, Scenario, Script, JOINT_NAMES, NUM_JOINTS};
@@ -27,8 +27,8 @@ pub struct PolicyController {
     previous: [f32; NUM_JOINTS],
     /// Control steps per decision (the stepper holds the targets in between).
     decimation: usize,
-    /// The landing hold (s): no decision in the episode's last this many seconds.
-    hold_last_s: f64,
+    /// The landing hold: no decision in the episode's last seconds.
+    hold: Hold,
 }
 
 impl PolicyController {
@@ -69,7 +69,7 @@ impl PolicyController {
         Ok(Self {
             policy: c.policy,
             decimation: c.decimation,
-            hold_last_s: c.hold_last_s,
+            hold: c.hold,
             robot: robot.clone(),
             goal: scenario.goal(),
             spec,
@@ -110,8 +110,8 @@ impl Controller for PolicyController {
         self.decimation
     }
 
-    fn hold_last_s(&self) -> f64 {
-        self.hold_last_s
+    fn hold(&self) -> Hold {
+        self.hold
     }
 }
 
@@ -207,7 +207,7 @@ struct Checked {
     spec: ObservationSpec,
     control_hz: f64,
     decimation: usize,
-    hold_last_s: f64,
+    hold: Hold,
     planar: Option<bool>,
 }
 
@@ -299,6 +299,16 @@ impl Checked {
                     TrainError::Policy(format!("policy {shown}: bad hold_last_s {}", one_line(h)))
                 })?,
         };
+        let hold_pose = match meta.get("hold_pose").map(String::as_str) {
+            None | Some("last") => HoldPose::Last,
+            Some("nominal") => HoldPose::Nominal,
+            Some(other) => {
+                return Err(TrainError::Policy(format!(
+                    "policy {shown}: bad hold_pose {}",
+                    one_line(other)
+                )))
+            }
+        };
         let planar = match meta.get("planar").map(String::as_str) {
             None => None,
             Some("true") => Some(true),
@@ -316,7 +326,10 @@ impl Checked {
             spec,
             control_hz,
             decimation,
-            hold_last_s,
+            hold: Hold {
+                seconds: hold_last_s,
+                pose: hold_pose,
+            },
             planar,
         })
     }

@@ -227,6 +227,7 @@ pub fn policy_metadata(
     }
     if cfg.task.hold_last_s > 0.0 {
         meta.insert("hold_last_s".into(), cfg.task.hold_last_s.to_string());
+        meta.insert("hold_pose".into(), cfg.task.hold_pose.name().into());
     }
     meta
 }
