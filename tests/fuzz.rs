@@ -305,6 +305,7 @@ proptest! {
             "policy.actor_layers", "policy.activation", "policy.obs_clip", "policy.obs_epsilon",
             "policy.obs_normalization", "attitude_encoding", "control_hz", "decimation",
             "planar", "joint_names", "joint_ranges", "format", "checksum",
+            "observe_time_left", "hold_last_s", "hold_pose",
         ]),
         value in prop_oneof![odd_value(), ".{0,16}", Just("27,0,12".to_string()), Just("27,128,128,128,12,1".to_string())],
     ) {

@@ -199,6 +199,65 @@ fn a_decimated_policy_trains_in_control_steps_and_holds_its_targets() {
 }
 
 #[test]
+fn a_policy_trained_with_a_landing_hold_holds_the_nominal_pose_in_every_command() {
+    let dir = tmp("hold");
+    let cfg = tiny_config(&dir, "");
+    let text = std::fs::read_to_string(&cfg).unwrap().replace(
+        "[ppo]",
+        "decimation = 4\nobserve_time_left = true\nhold_last_s = 0.5\nhold_pose = \"nominal\"\n\n[ppo]",
+    );
+    std::fs::write(&cfg, &text).unwrap();
+    let out = dir.join("run");
+    run(&cfg, &out, Some(96), false).unwrap();
+    let robot = Robot::a1();
+    let sc = astrodog_sim::Scenario::from_file(repo("tests/scenarios/pitch30_2s.toml")).unwrap();
+    let policy = out.join("policy.safetensors");
+    let mut c = PolicyController::load(&policy, &robot, &sc).unwrap();
+    let meta = c.metadata();
+    assert_eq!(
+        (
+            meta["hold_last_s"].as_str(),
+            meta["hold_pose"].as_str(),
+            meta["observe_time_left"].as_str()
+        ),
+        ("0.5", "nominal", "true")
+    );
+    let sim = sc.build_sim(&robot, None).unwrap();
+    let mut ep = astrodog_env::Episode::new(sim, sc.clone());
+    let mut sink = Targets(Vec::new());
+    astrodog_env::run_episode(&mut ep, &mut c, Default::default(), &mut [&mut sink]).unwrap();
+    // the hold's start: half a second before the end; frame i carries the targets of
+    // step i - 1
+    let from = astrodog_env::hold_start(sc.num_steps(), sc.control_hz, 0.5);
+    assert_eq!(from, sc.num_steps() - (0.5 * sc.control_hz) as usize);
+    let nominal = robot.nominal_pose();
+    assert!(
+        sink.0[from + 1..].iter().all(|t| *t == nominal),
+        "the nominal pose to the end"
+    );
+    assert!(
+        sink.0[1..=from].iter().any(|t| *t != nominal),
+        "the policy acts before it"
+    );
+    // a file whose hold is not understood is refused, naming the key
+    let bytes = std::fs::read(&policy).unwrap();
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let header = String::from_utf8(bytes[8..8 + n].to_vec()).unwrap();
+    let edited = header.replace("\"hold_pose\":\"nominal\"", "\"hold_pose\":\"crouch\" ");
+    assert_ne!(edited, header);
+    let mut out = (n as u64).to_le_bytes().to_vec();
+    out.extend(edited.as_bytes());
+    out.extend(&bytes[8 + n..]);
+    let bad = dir.join("bad.safetensors");
+    std::fs::write(&bad, out).unwrap();
+    let err = PolicyController::load(&bad, &robot, &sc)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("hold_pose"), "{err}");
+}
+
+#[test]
 fn a_folder_holding_a_run_is_refused_unless_resumed_or_moved_aside() {
     let dir = tmp("keep");
     let cfg = tiny_config(&dir, "");
