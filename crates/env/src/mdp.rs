@@ -52,8 +52,9 @@ impl AttitudeEncoding {
 }
 
 /// What the observation holds: always `q` (12), `qd` (12) and the attitude relative to
-/// the goal; optionally the trunk's body rate (a gyro, 3), the previous action (12) and
-/// the time left to the landing (1), in that order.
+/// the goal; optionally the trunk's body rate (a gyro, 3), the previous action (12), the
+/// time left to the landing (1) and the attitude predicted at the landing (as the
+/// attitude), in that order.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct ObservationSpec {
     /// How the attitude is encoded.
@@ -64,6 +65,10 @@ pub struct ObservationSpec {
     pub previous_action: bool,
     /// The time left (s) to the scenario's end, the landing ([`Sensed::time_left`]).
     pub time_left: bool,
+    /// The attitude relative to the goal that the trunk would have at the landing if it
+    /// kept turning at the rate the gyro reads now (`q exp(w t_left)`, body frame): where
+    /// the tumble's drift carries a trunk whose legs go still, encoded as the attitude.
+    pub landing_attitude: bool,
 }
 
 impl ObservationSpec {
@@ -82,6 +87,11 @@ impl ObservationSpec {
             + if self.body_rate { 3 } else { 0 }
             + if self.previous_action { NUM_JOINTS } else { 0 }
             + usize::from(self.time_left)
+            + if self.landing_attitude {
+                self.attitude.len()
+            } else {
+                0
+            }
     }
 
     /// Always false: an observation has values.
@@ -103,6 +113,12 @@ impl ObservationSpec {
         }
         if self.time_left {
             s.push_str(", time left to the landing[1] s");
+        }
+        if self.landing_attitude {
+            s.push_str(match self.attitude {
+                AttitudeEncoding::Euler => ", attitude predicted at the landing, relative to target [roll, pitch, yaw] rad (z-x-y)",
+                AttitudeEncoding::Rotation6d => ", attitude predicted at the landing, relative to target: rotation matrix columns x[3], y[3]",
+            });
         }
         s
     }
@@ -129,20 +145,22 @@ impl ObservationSpec {
             AttitudeEncoding::Euler => std::f32::consts::PI,
             AttitudeEncoding::Rotation6d => 1.0,
         };
-        let mut push = |n: usize, b: f32| {
-            lo.extend(std::iter::repeat_n(-b, n));
-            hi.extend(std::iter::repeat_n(b, n));
+        let mut push = |n: usize, low: f32, high: f32| {
+            lo.extend(std::iter::repeat_n(low, n));
+            hi.extend(std::iter::repeat_n(high, n));
         };
-        push(self.attitude.len(), att);
+        push(self.attitude.len(), -att, att);
         if self.body_rate {
-            push(3, 100.0);
+            push(3, -100.0, 100.0);
         }
         if self.previous_action {
-            push(NUM_JOINTS, 1.0);
+            push(NUM_JOINTS, -1.0, 1.0);
         }
         if self.time_left {
-            lo.push(0.0);
-            hi.push(3600.0);
+            push(1, 0.0, 3600.0);
+        }
+        if self.landing_attitude {
+            push(self.attitude.len(), -att, att);
         }
         (lo, hi)
     }
@@ -173,6 +191,12 @@ impl ObservationSpec {
         }
         if self.time_left {
             out[k] = sensed.time_left as f32;
+            k += 1;
+        }
+        if self.landing_attitude {
+            let drift = UnitQuaternion::from_scaled_axis(sensed.body_rate * sensed.time_left);
+            let rel = goal.relative(&(sensed.attitude * drift));
+            encode_attitude(&rel, self.attitude, &mut out[k..]);
         }
     }
 }
@@ -191,11 +215,18 @@ pub fn observe(
         out[k] = q[k] as f32;
         out[NUM_JOINTS + k] = qd[k] as f32;
     }
-    let rel = goal.relative(attitude_now);
-    let a = &mut out[2 * NUM_JOINTS..];
+    encode_attitude(
+        &goal.relative(attitude_now),
+        encoding,
+        &mut out[2 * NUM_JOINTS..],
+    );
+}
+
+/// Writes a relative attitude into the first values of `a` in an encoding.
+fn encode_attitude(rel: &UnitQuaternion<f64>, encoding: AttitudeEncoding, a: &mut [f32]) {
     match encoding {
         AttitudeEncoding::Euler => {
-            let e = attitude::to_euler(&rel);
+            let e = attitude::to_euler(rel);
             for k in 0..3 {
                 a[k] = e[k] as f32;
             }
@@ -299,6 +330,10 @@ pub struct TaskConfig {
     /// Pardo et al. 2018, "Time limits in reinforcement learning").
     #[serde(default)]
     pub observe_time_left: bool,
+    /// Observe, after the time left, the attitude relative to the goal predicted at the
+    /// landing from the gyro ([`ObservationSpec::landing_attitude`]; off by default).
+    #[serde(default)]
+    pub observe_landing_attitude: bool,
     /// The landing hold (s, 0 by default: none): in the episode's last this many
     /// seconds the policy makes no new decision and the drive holds `hold_pose`, legs
     /// still for the touchdown; the policy's last decision before it is one transition
@@ -330,6 +365,7 @@ impl TaskConfig {
             body_rate: self.observe_body_rate,
             previous_action: self.observe_previous_action,
             time_left: self.observe_time_left,
+            landing_attitude: self.observe_landing_attitude,
         }
     }
 }
@@ -914,6 +950,27 @@ mod tests {
         assert_eq!(d[45], 2.5);
         let (lo, hi) = timed.bounds(&Robot::a1());
         assert_eq!((lo.len(), lo[45], hi[45]), (46, 0.0, 3600.0));
+        // the attitude the gyro's rate carries the trunk to by the landing
+        let landing = ObservationSpec {
+            landing_attitude: true,
+            ..timed
+        };
+        assert_eq!(
+            (landing.len(), landing.bounds(&Robot::a1()).0.len()),
+            (52, 52)
+        );
+        assert!(landing.layout().contains("predicted at the landing"));
+        let mut e = vec![0.0f32; 52];
+        landing.write(&sensed, &goal, &previous, &mut e);
+        assert_eq!(&e[..46], &d[..]);
+        let m = UnitQuaternion::from_scaled_axis(nalgebra::Vector3::new(0.25, -0.5, 0.75))
+            .to_rotation_matrix();
+        for k in 0..3 {
+            assert!(
+                (e[46 + k] - m[(k, 0)] as f32).abs() < 1e-6
+                    && (e[49 + k] - m[(k, 1)] as f32).abs() < 1e-6
+            );
+        }
     }
 
     #[test]
@@ -967,6 +1024,7 @@ mod tests {
             observe_body_rate: false,
             observe_previous_action: false,
             observe_time_left: false,
+            observe_landing_attitude: false,
             hold_last_s: 0.0,
             hold_pose: HoldPose::Last,
         };

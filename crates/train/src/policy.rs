@@ -267,6 +267,7 @@ impl Checked {
             body_rate: flag("observe_body_rate")?,
             previous_action: flag("observe_previous_action")?,
             time_left: flag("observe_time_left")?,
+            landing_attitude: flag("observe_landing_attitude")?,
         };
         if policy.obs_dim() != spec.len() || policy.act_dim() != NUM_JOINTS {
             return Err(TrainError::Policy(format!(

@@ -220,6 +220,7 @@ pub fn policy_metadata(
         ("observe_body_rate", obs.body_rate),
         ("observe_previous_action", obs.previous_action),
         ("observe_time_left", obs.time_left),
+        ("observe_landing_attitude", obs.landing_attitude),
     ] {
         if on {
             meta.insert(key.into(), "true".into());
