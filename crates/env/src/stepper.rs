@@ -6,7 +6,7 @@
 
 use std::collections::VecDeque;
 
-use astrodog_sim::{attitude::Goal, Perturbation, Result, Scenario, Sim, NUM_JOINTS};
+use astrodog_sim::{attitude::Goal, Perturbation, Result, Robot, Scenario, Sim, NUM_JOINTS};
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -53,6 +53,22 @@ impl HoldPose {
         match self {
             HoldPose::Last => "last",
             HoldPose::Nominal => "nominal",
+        }
+    }
+
+    /// The pose of a name files carry (None for a name that is not one).
+    pub fn from_name(name: &str) -> Option<Self> {
+        [HoldPose::Last, HoldPose::Nominal]
+            .into_iter()
+            .find(|p| p.name() == name)
+    }
+
+    /// The targets the hold commands at its start for a robot (None: the last
+    /// decision's stay in force).
+    pub fn targets(&self, robot: &Robot) -> Option<[f64; NUM_JOINTS]> {
+        match self {
+            HoldPose::Last => None,
+            HoldPose::Nominal => Some(robot.nominal_pose()),
         }
     }
 }
@@ -184,10 +200,7 @@ impl Stepper {
             self.scenario.control_hz,
             hold.seconds,
         );
-        self.hold_targets = match hold.pose {
-            HoldPose::Last => None,
-            HoldPose::Nominal => Some(self.sim.robot().nominal_pose()),
-        };
+        self.hold_targets = hold.pose.targets(self.sim.robot());
         self
     }
 
@@ -260,10 +273,9 @@ impl Stepper {
                     body_rate[k] += s * normal(&mut self.gyro_noise);
                 }
             }
-            let t = self.sim.time();
             let s = Sensed {
-                t,
-                time_left: (self.scenario.duration_s - t).max(0.0),
+                t: self.sim.time(),
+                time_left: self.time_left(),
                 q,
                 qd,
                 attitude: att,
@@ -322,13 +334,18 @@ impl Stepper {
         };
         Ok(self.reward.compute(&RewardInput {
             attitude: &self.sim.attitude(),
-            time_left: self.scenario.duration_s - self.sim.time(),
+            time_left: self.time_left(),
             any_contact: !self.sim.self_contacts().is_empty(),
             tau: &self.sim.pd_torques(),
             qd: &self.sim.joint_velocities(),
             feet_under,
             action_change: change,
         }))
+    }
+
+    /// Time (s) left to the scenario's end (never negative).
+    fn time_left(&self) -> f64 {
+        (self.scenario.duration_s - self.sim.time()).max(0.0)
     }
 
     fn reward_needs_feet(&self) -> bool {

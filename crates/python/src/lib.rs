@@ -1043,10 +1043,7 @@ impl Flight {
             spec: c.observation_spec(),
             decimation: c.decimation(),
             hold_from: astrodog_env::hold_start(sc.num_steps(), sc.control_hz, c.hold().seconds),
-            hold_targets: match c.hold().pose {
-                astrodog_env::HoldPose::Last => None,
-                astrodog_env::HoldPose::Nominal => Some(robot.nominal_pose()),
-            },
+            hold_targets: c.hold().pose.targets(&robot),
             robot,
             scenario: sc,
         })

@@ -300,15 +300,11 @@ impl Checked {
                     TrainError::Policy(format!("policy {shown}: bad hold_last_s {}", one_line(h)))
                 })?,
         };
-        let hold_pose = match meta.get("hold_pose").map(String::as_str) {
-            None | Some("last") => HoldPose::Last,
-            Some("nominal") => HoldPose::Nominal,
-            Some(other) => {
-                return Err(TrainError::Policy(format!(
-                    "policy {shown}: bad hold_pose {}",
-                    one_line(other)
-                )))
-            }
+        let hold_pose = match meta.get("hold_pose") {
+            None => HoldPose::Last,
+            Some(p) => HoldPose::from_name(p).ok_or_else(|| {
+                TrainError::Policy(format!("policy {shown}: bad hold_pose {}", one_line(p)))
+            })?,
         };
         let planar = match meta.get("planar").map(String::as_str) {
             None => None,
