@@ -104,8 +104,20 @@ class Flight:
     def decimation(self) -> int: ...
     def decides(self, step: int) -> bool:
         """Whether the policy decides at control step `step` (every decimation steps, none in its landing hold)."""
-    def hold_targets(self, step: int) -> Optional[list[float]]:
-        """The joint targets (rad) the landing hold commands at control step `step` (the nominal pose at its start), else None."""
+    def hold_targets(
+        self,
+        step: int,
+        q: Optional[list[float]] = None,
+        qd: Optional[list[float]] = None,
+        quat_wxyz: Optional[list[float]] = None,
+        body_rate: Optional[list[float]] = None,
+    ) -> Optional[list[float]]:
+        """The joint targets (rad) the landing hold commands at control step `step`, else None.
+
+        The nominal pose at the hold's start for a policy that holds it; for a steered
+        hold ("steer"), every decimation steps from its start, the steering law's targets
+        for the state given (required then).
+        """
     def observe(
         self,
         q: list[float],

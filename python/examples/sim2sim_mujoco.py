@@ -168,7 +168,15 @@ def fly(flight: astrodog.Flight, session: ort.InferenceSession, urdf: Path, inte
             (action,) = session.run(["action"], {"obs": obs[None].astype(np.float32)})
             previous = np.clip(action[0], -1.0, 1.0).astype(np.float32)
             data.ctrl[:] = flight.targets(previous.tolist())
-        elif (held := flight.hold_targets(step)) is not None:
+        elif (
+            held := flight.hold_targets(
+                step,
+                data.qpos[qadr].tolist(),
+                data.qvel[vadr].tolist(),
+                data.qpos[3:7].tolist(),
+                data.qvel[3:6].tolist(),
+            )
+        ) is not None:
             data.ctrl[:] = held
         for _ in range(substeps):
             mujoco.mj_step(model, data)

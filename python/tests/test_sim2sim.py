@@ -57,3 +57,40 @@ def test_the_speed_limit_cut_keeps_the_robots_momentum():
     assert sim2sim_mujoco.clamp_joint_speeds(model, data, vadr, np.array(sc["speed_limit_radps"]), np.zeros((model.nv, model.nv)))
     assert np.abs(data.qvel[vadr]).max() <= 21.0 + 1e-12
     assert np.allclose(momentum(), before, atol=1e-9)
+
+
+def with_hold(src, dst, seconds, pose):
+    """A copy of a policy file whose metadata asks for another landing hold."""
+    raw = src.read_bytes()
+    n = int.from_bytes(raw[:8], "little")
+    header = json.loads(raw[8 : 8 + n])
+    header["__metadata__"].update({"hold_last_s": str(seconds), "hold_pose": pose})
+    # the tensors' offsets count from the header's end: keep them by padding to 8
+    text = json.dumps(header).encode()
+    text += b" " * (-len(text) % 8)
+    dst.write_bytes(len(text).to_bytes(8, "little") + text + raw[8 + n :])
+    return dst
+
+
+def test_a_steered_landing_hold_decides_from_the_state_every_decimation_steps(tmp_path):
+    policy = with_hold(ROOT / "policies/pitch.safetensors", tmp_path / "steer.safetensors", 2.0, "steer")
+    flight = astrodog.Flight(ROOT / "tests/scenarios/pitch.toml", policy)
+    sc, dec = flight.scenario, flight.decimation
+    start = sc["steps"] - int(2.0 * sc["control_hz"])
+    assert flight.decides(start - dec) and not flight.decides(start)
+    q, qd = sc["initial_joints"], [0.0] * 12
+    level = [1.0, 0.0, 0.0, 0.0]
+    assert flight.hold_targets(start - 1, q, qd, level, [0.0, 0.0, 0.0]) is None
+    with pytest.raises(ValueError, match="needs q, qd, quat_wxyz and body_rate"):
+        flight.hold_targets(start)
+    first = flight.hold_targets(start, q, qd, level, [0.0, 0.0, 0.0])
+    assert first is not None and len(first) == 12
+    assert flight.hold_targets(start + 1, q, qd, level, [0.0, 0.0, 0.0]) is None
+    assert flight.hold_targets(start + dec, q, qd, level, [0.0, 0.0, 0.0]) is not None
+    # the steered hold flies in MuJoCo as astrodog flies it: level at the end
+    out = tmp_path / "steer.json"
+    assert sim2sim_mujoco.main(["--scenario", str(ROOT / "tests/scenarios/pitch.toml"), "--policy", str(policy), "--out", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["summary"]["success"] is True
+    last = [f["qd"] for f in doc["frames"][-int(sc["control_hz"] * 0.9) :]]
+    assert np.sqrt(np.mean(np.square(last))) < 0.5, "the legs are still in the last second"

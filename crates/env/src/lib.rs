@@ -5,6 +5,7 @@
 //! trainer) only consume frames; none re-simulates.
 
 mod controller;
+pub mod landing;
 mod mdp;
 mod reward;
 mod runner;
@@ -21,7 +22,7 @@ pub use runner::{
     run_episode, run_stepper, Episode, EpisodeSummary, FrameSink, StepRecord,
     LANDING_MAX_JOINT_SPEED_RMS, LANDING_WINDOW_S,
 };
-pub use stepper::{decides_at, hold_start, Hold, HoldPose, Sensed, Stepper, FEET};
+pub use stepper::{decides_at, hold_start, steers_at, Hold, HoldPose, Sensed, Stepper, FEET};
 pub use trajectory::TrajectoryWriter;
 
 pub use astrodog_sim::{Frame, Robot, Scenario, Sim};

@@ -342,7 +342,9 @@ pub struct TaskConfig {
     #[serde(default)]
     pub hold_last_s: f64,
     /// What the landing hold holds: `"last"` (the default), the last decision's
-    /// targets, or `"nominal"`, the nominal pose (legs under the body).
+    /// targets, `"nominal"`, the nominal pose (legs under the body), or `"steer"`, the
+    /// steered landing ([`crate::landing::Steering`]: into the nominal pose while the
+    /// legs turn the trunk onto its landing attitude, still in the last second).
     #[serde(default)]
     pub hold_pose: HoldPose,
 }

@@ -13,6 +13,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::controller::Controller;
+use crate::landing::Steering;
 use crate::reward::{RewardConfig, RewardInput, RewardState, RewardTerms};
 
 /// The names of the four feet, FL, FR, RL, RR.
@@ -45,6 +46,10 @@ pub enum HoldPose {
     Last,
     /// The nominal pose (the middle of every joint's range: legs under the body).
     Nominal,
+    /// The steered landing ([`Steering`]): the legs move into the nominal pose while
+    /// they turn the trunk onto its landing attitude, then hold still for the last
+    /// [`crate::landing::STILL_S`].
+    Steer,
 }
 
 impl HoldPose {
@@ -53,21 +58,22 @@ impl HoldPose {
         match self {
             HoldPose::Last => "last",
             HoldPose::Nominal => "nominal",
+            HoldPose::Steer => "steer",
         }
     }
 
     /// The pose of a name files carry (None for a name that is not one).
     pub fn from_name(name: &str) -> Option<Self> {
-        [HoldPose::Last, HoldPose::Nominal]
+        [HoldPose::Last, HoldPose::Nominal, HoldPose::Steer]
             .into_iter()
             .find(|p| p.name() == name)
     }
 
     /// The targets the hold commands at its start for a robot (None: the last
-    /// decision's stay in force).
+    /// decision's stay in force, or the steering decides).
     pub fn targets(&self, robot: &Robot) -> Option<[f64; NUM_JOINTS]> {
         match self {
-            HoldPose::Last => None,
+            HoldPose::Last | HoldPose::Steer => None,
             HoldPose::Nominal => Some(robot.nominal_pose()),
         }
     }
@@ -101,6 +107,12 @@ pub fn decides_at(tick: usize, decimation: usize, hold_from: usize) -> bool {
     tick % decimation.max(1) == 0 && (tick == 0 || tick < hold_from)
 }
 
+/// Whether a steered landing hold ([`HoldPose::Steer`]) decides at control step `tick`:
+/// every `decimation` steps from `hold_from` on.
+pub fn steers_at(tick: usize, decimation: usize, hold_from: usize) -> bool {
+    tick >= hold_from && tick % decimation.max(1) == 0
+}
+
 /// A standard normal draw (Box-Muller), so that noise needs no further dependency.
 fn normal(rng: &mut ChaCha8Rng) -> f64 {
     let u1: f64 = 1.0 - rng.random::<f64>();
@@ -120,6 +132,8 @@ pub struct Stepper {
     hold_from: usize,
     /// The targets the hold commands at its start (None: the last decision's).
     hold_targets: Option<[f64; NUM_JOINTS]>,
+    /// The steered landing's law, when the hold steers.
+    steering: Option<Steering>,
     tick: usize,
     latency: usize,
     /// Decided targets not yet in effect, oldest first.
@@ -171,6 +185,7 @@ impl Stepper {
             decimation: decimation.max(1),
             hold_from: usize::MAX,
             hold_targets: None,
+            steering: None,
             tick: 0,
             in_flight: VecDeque::new(),
             applied: q0,
@@ -201,6 +216,8 @@ impl Stepper {
             hold.seconds,
         );
         self.hold_targets = hold.pose.targets(self.sim.robot());
+        self.steering = (hold.pose == HoldPose::Steer && self.hold_from != usize::MAX)
+            .then(|| Steering::for_scenario(self.sim.robot(), &self.scenario));
         self
     }
 
@@ -313,6 +330,14 @@ impl Stepper {
     pub fn advance(&mut self) -> Result<RewardTerms> {
         if self.tick == self.hold_from {
             if let Some(t) = self.hold_targets {
+                self.decide(t);
+            }
+        }
+        if self.steering.is_some() && steers_at(self.tick, self.decimation, self.hold_from) {
+            let s = self.sensed().clone();
+            let dt = self.decimation as f64 / self.scenario.control_hz;
+            if let Some(st) = self.steering.as_mut() {
+                let t = st.targets(&s, dt);
                 self.decide(t);
             }
         }

@@ -1010,6 +1010,8 @@ pub struct Flight {
     hold_from: usize,
     /// What the hold commands at its start (None: the last targets held).
     hold_targets: Option<[f64; NUM_JOINTS]>,
+    /// The steered landing's law, for a policy whose hold steers.
+    steering: Option<astrodog_env::landing::Steering>,
 }
 
 fn quat(q: &[f64]) -> PyResult<nalgebra::UnitQuaternion<f64>> {
@@ -1044,6 +1046,8 @@ impl Flight {
             decimation: c.decimation(),
             hold_from: astrodog_env::hold_start(sc.num_steps(), sc.control_hz, c.hold().seconds),
             hold_targets: c.hold().pose.targets(&robot),
+            steering: (c.hold().pose == astrodog_env::HoldPose::Steer)
+                .then(|| astrodog_env::landing::Steering::for_scenario(&robot, &sc)),
             robot,
             scenario: sc,
         })
@@ -1124,13 +1128,50 @@ impl Flight {
         astrodog_env::decides_at(step, self.decimation, self.hold_from)
     }
 
-    /// The joint targets (rad) the landing hold commands at control step `step`: the
-    /// nominal pose at the hold's start for a policy that holds it, else None (keep the
-    /// targets in force).
-    fn hold_targets(&self, step: usize) -> Option<Vec<f64>> {
-        self.hold_targets
-            .filter(|_| step == self.hold_from)
-            .map(|t| t.to_vec())
+    /// The joint targets (rad) the landing hold commands at control step `step`, else
+    /// None (keep the targets in force): the nominal pose at the hold's start for a
+    /// policy that holds it; for a steered hold, every `decimation` steps from its start,
+    /// the steering law's targets for the state given (joint angles and speeds, the
+    /// trunk's attitude w x y z and body rate, as [`Flight::observe`] takes them).
+    #[pyo3(signature = (step, q = None, qd = None, quat_wxyz = None, body_rate = None))]
+    fn hold_targets(
+        &mut self,
+        step: usize,
+        q: Option<Vec<f64>>,
+        qd: Option<Vec<f64>>,
+        quat_wxyz: Option<Vec<f64>>,
+        body_rate: Option<Vec<f64>>,
+    ) -> PyResult<Option<Vec<f64>>> {
+        let Some(steering) = self.steering.as_mut() else {
+            return Ok(self
+                .hold_targets
+                .filter(|_| step == self.hold_from)
+                .map(|t| t.to_vec()));
+        };
+        if !astrodog_env::steers_at(step, self.decimation, self.hold_from) {
+            return Ok(None);
+        }
+        let (Some(q), Some(qd), Some(quat_wxyz), Some(body_rate)) = (q, qd, quat_wxyz, body_rate)
+        else {
+            return Err(PyValueError::new_err(
+                "this policy's landing hold steers: hold_targets needs q, qd, quat_wxyz and body_rate",
+            ));
+        };
+        let rate: [f64; 3] = body_rate
+            .as_slice()
+            .try_into()
+            .map_err(|_| PyValueError::new_err("body_rate has 3 values"))?;
+        let t = step as f64 / self.scenario.control_hz;
+        let sensed = Sensed {
+            t,
+            time_left: (self.scenario.duration_s - t).max(0.0),
+            q: joints(&q, "q")?,
+            qd: joints(&qd, "qd")?,
+            attitude: quat(&quat_wxyz)?,
+            body_rate: rate.into(),
+        };
+        let dt = self.decimation as f64 / self.scenario.control_hz;
+        Ok(Some(steering.targets(&sensed, dt).to_vec()))
     }
 
     /// The policy's observation of a state: joint angles and speeds, the trunk's

@@ -9,7 +9,7 @@
 //! frames q(t) is the cubic Hermite interpolant of the recorded q and qd; the attitude
 //! is integrated with classical Runge-Kutta.
 
-use nalgebra::{Matrix3, UnitQuaternion, Vector3};
+use nalgebra::{Matrix3, SMatrix, UnitQuaternion, Vector3};
 
 use crate::frame::Frame;
 use crate::robot::{Robot, NUM_JOINTS};
@@ -51,6 +51,27 @@ fn centroidal(
         ic += inertia + m * (Matrix3::identity() * d.norm_squared() - d * d.transpose());
         let v = v_origin[i] + w[i].cross(&(com[i] - poses[i].translation));
         h += inertia * w[i] + d.cross(&(v * m));
+    }
+    (ic, h)
+}
+
+/// The centroidal map of a configuration `q`, in the trunk frame: the whole robot's
+/// inertia about its centre of mass, `I_c(q)`, and the 3x12 matrix `H(q)` whose product
+/// with the joint speeds is their momentum about the COM with the trunk held still
+/// (`h(q, qd) = H(q) qd`). The trunk's body rate for a momentum `L` (trunk frame) is
+/// then `I_c^-1 (L - H qd)`: how joint motion turns the trunk, for a landing controller.
+pub fn centroidal_map(
+    robot: &Robot,
+    q: &[f64; NUM_JOINTS],
+) -> (Matrix3<f64>, SMatrix<f64, 3, NUM_JOINTS>) {
+    let mut h = SMatrix::<f64, 3, NUM_JOINTS>::zeros();
+    let mut ic = Matrix3::zeros();
+    for k in 0..NUM_JOINTS {
+        let mut e = [0.0; NUM_JOINTS];
+        e[k] = 1.0;
+        let (i, col) = centroidal(robot, q, &e);
+        ic = i;
+        h.set_column(k, &col);
     }
     (ic, h)
 }

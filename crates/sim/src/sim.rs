@@ -310,6 +310,9 @@ impl Sim {
         // first step; the Jacobians and the initial momentum need them now
         for (_, rb) in bodies.iter_mut() {
             rb.recompute_mass_properties_from_colliders(&colliders);
+            // a robot at rest must not fall asleep: rapier would then ignore new motor
+            // targets, and a still start that later moves would stay frozen
+            *rb.activation_mut() = RigidBodyActivation::cannot_sleep();
         }
         let mut link_ids = Vec::with_capacity(robot.links.len());
         {

@@ -1,0 +1,322 @@
+//! The steered landing: in a flight's last seconds, the joints move the legs into the
+//! nominal pose while they turn the trunk onto the attitude from which, legs still, the
+//! tumble carries it to the goal at the landing; in the last second they are still.
+//!
+//! Free flight conserves the angular momentum `L` (world frame). With the trunk's body
+//! rate `w`, joint angles `q` and speeds `qd`, `L = R (I_c(q) w + H(q) qd)`
+//! ([`centroidal_map`]), so joint motion changes the body rate by `A qd` with
+//! `A = -I_c^-1 H`, a 3x12 map: any small correction of the trunk's turn is a joint
+//! motion `A^+ w_c` (its least-squares inverse), and a motion in the null space of `A`
+//! changes the legs' pose without turning the trunk. The controller's model is the
+//! nominal robot; it is told nothing of a scenario's perturbation, and senses what the
+//! stepper's sensors report.
+
+use astrodog_sim::{attitude::Goal, reference::centroidal_map, Robot, Scenario, NUM_JOINTS};
+use nalgebra::{Matrix3, SMatrix, SVector, UnitQuaternion, Vector3};
+
+use crate::stepper::Sensed;
+
+/// Seconds at the end of a steered landing in which the targets hold still (the
+/// landing-ready window).
+pub const STILL_S: f64 = 1.0;
+
+/// Time constant (s) of the momentum estimate's low-pass filter.
+const MOMENTUM_TAU_S: f64 = 0.25;
+/// Time constant (s) in which the predicted landing error is corrected.
+const CORRECT_TAU_S: f64 = 0.4;
+/// The largest trunk rate (rad/s) a correction asks of the legs.
+const MAX_CORRECTION_RADPS: f64 = 0.35;
+/// Rate (1/s) at which the null-space motion pulls the legs to the nominal pose.
+const POSE_GAIN: f64 = 2.0;
+/// The fastest joint speed (rad/s) the steering commands.
+const MAX_JOINT_SPEED: f64 = 4.0;
+/// How far (rad) a correction takes a joint from the nominal pose.
+const EXCURSION_RAD: f64 = 0.4;
+/// Runge-Kutta steps of the landing prediction.
+const PREDICT_STEPS: usize = 8;
+
+/// The steering law's state over one episode.
+#[derive(Clone, Debug)]
+pub struct Steering {
+    robot: Robot,
+    goal: Goal,
+    nominal: [f64; NUM_JOINTS],
+    inertia_nominal_inv: Matrix3<f64>,
+    /// The drive's `kd / kp` (s): how far a PD target leads a joint moving at speed.
+    lead_s: f64,
+    /// The momentum estimate (world frame), once a reading exists.
+    momentum: Option<Vector3<f64>>,
+    /// The joint reference the targets follow, from the first call's joint angles.
+    reference: Option<[f64; NUM_JOINTS]>,
+    last: [f64; NUM_JOINTS],
+    /// Whether the legs have reached the nominal pose.
+    settled: bool,
+}
+
+impl Steering {
+    /// A steering law for a robot, a goal and a drive of gains `kp`, `kd`.
+    pub fn new(robot: &Robot, goal: Goal, kp: f64, kd: f64) -> Self {
+        let nominal = robot.nominal_pose();
+        let (ic, _) = centroidal_map(robot, &nominal);
+        Self {
+            inertia_nominal_inv: ic.try_inverse().unwrap_or_else(Matrix3::identity),
+            lead_s: if kp > 0.0 { kd / kp } else { 0.0 },
+            robot: robot.clone(),
+            goal,
+            nominal,
+            momentum: None,
+            reference: None,
+            last: nominal,
+            settled: false,
+        }
+    }
+
+    /// The steering of a scenario's episode: its goal, and the nominal drive (the
+    /// controller's model is not told of a `[perturb]` drive error).
+    pub fn for_scenario(robot: &Robot, scenario: &Scenario) -> Self {
+        let (cfg, p) = (scenario.sim_config(None), &scenario.perturb);
+        Self::new(
+            robot,
+            scenario.goal(),
+            cfg.kp / p.kp_scale,
+            cfg.kd / p.kd_scale,
+        )
+    }
+
+    /// The attitude the trunk reaches at the landing, `t` seconds on, if the legs hold
+    /// the nominal pose from now: the torque-free motion of a rigid body of the nominal
+    /// inertia with momentum `l` (world frame), integrated with classical Runge-Kutta.
+    pub fn predict(&self, q: UnitQuaternion<f64>, l: &Vector3<f64>, t: f64) -> UnitQuaternion<f64> {
+        let deriv = |x: &nalgebra::Quaternion<f64>| {
+            let r = UnitQuaternion::from_quaternion(*x);
+            let w = self.inertia_nominal_inv * (r.inverse() * l);
+            x * nalgebra::Quaternion::from_parts(0.0, w * 0.5)
+        };
+        let h = t / PREDICT_STEPS as f64;
+        let mut x = *q.quaternion();
+        for _ in 0..PREDICT_STEPS {
+            let k1 = deriv(&x);
+            let k2 = deriv(&(x + k1 * (h / 2.0)));
+            let k3 = deriv(&(x + k2 * (h / 2.0)));
+            let k4 = deriv(&(x + k3 * h));
+            x = (x + (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0)).normalize();
+        }
+        UnitQuaternion::from_quaternion(x)
+    }
+
+    /// The targets for a sensed state, the decision lasting `dt` seconds. In the last
+    /// [`STILL_S`] the previous targets hold.
+    pub fn targets(&mut self, s: &Sensed, dt: f64) -> [f64; NUM_JOINTS] {
+        if s.time_left <= STILL_S + 1e-9 && self.reference.is_some() {
+            return self.last;
+        }
+        let (ic, hm) = centroidal_map(&self.robot, &s.q);
+        let qd = SVector::<f64, NUM_JOINTS>::from_column_slice(&s.qd);
+        let l_meas = s.attitude * (ic * s.body_rate + hm * qd);
+        let a = dt / (MOMENTUM_TAU_S + dt);
+        let l = match self.momentum {
+            Some(l) => l + (l_meas - l) * a,
+            None => l_meas,
+        };
+        self.momentum = Some(l);
+        let mut reference = self.reference.unwrap_or(s.q);
+
+        let landing = self.predict(s.attitude, &l, s.time_left);
+        let err = self.goal.error(&landing);
+        // a turn of the trunk now by d (body axes) turns the landing by D^-1 d
+        let d = s.attitude.inverse() * landing;
+        let available = (s.time_left - STILL_S).max(dt);
+        let mut wc = -(d * err) / CORRECT_TAU_S.max(0.5 * available).min(available);
+        if wc.norm() > MAX_CORRECTION_RADPS {
+            wc *= MAX_CORRECTION_RADPS / wc.norm();
+        }
+        let inv_ic = ic.try_inverse().unwrap_or_else(Matrix3::identity);
+        let mut am: SMatrix<f64, 3, NUM_JOINTS> = -(inv_ic * hm);
+        if self.goal.free_yaw {
+            // a turn about the goal's up axis (in body axes now) is no error: neither
+            // ask for it nor spend joint motion on it (the legs turn the trunk least
+            // about its own up axis)
+            let up = (s.attitude.inverse() * (self.goal.target * Vector3::z())).normalize();
+            let keep = Matrix3::identity() - up * up.transpose();
+            am = keep * am;
+            wc = keep * wc;
+        }
+        let aat = am * am.transpose();
+        let damped = aat + Matrix3::identity() * (1e-4 * aat.trace() / 3.0).max(1e-12);
+        let pinv: SMatrix<f64, NUM_JOINTS, 3> =
+            am.transpose() * damped.try_inverse().unwrap_or_else(Matrix3::zeros);
+        let pose = SVector::<f64, NUM_JOINTS>::from_fn(|k, _| self.nominal[k] - reference[k]);
+        let null = SMatrix::<f64, NUM_JOINTS, NUM_JOINTS>::identity() - pinv * am;
+        let mut cmd = if self.settled {
+            pinv * wc + null * pose * POSE_GAIN
+        } else {
+            // first into the nominal pose, in a straight line at a bounded speed
+            self.settled = pose.amax() <= MAX_JOINT_SPEED * dt;
+            pose / dt
+        };
+        let fastest = cmd.amax();
+        if fastest > MAX_JOINT_SPEED {
+            cmd *= MAX_JOINT_SPEED / fastest;
+        }
+        let mut out = [0.0; NUM_JOINTS];
+        for k in 0..NUM_JOINTS {
+            let lim = self.robot.limits[k];
+            let (lo, hi) = (
+                lim.lower.max(self.nominal[k] - EXCURSION_RAD),
+                lim.upper.min(self.nominal[k] + EXCURSION_RAD),
+            );
+            reference[k] = (reference[k] + cmd[k] * dt).clamp(lim.lower, lim.upper);
+            if self.settled {
+                reference[k] = reference[k].clamp(lo, hi);
+            }
+            out[k] = (reference[k] + self.lead_s * cmd[k]).clamp(lim.lower, lim.upper);
+        }
+        self.reference = Some(reference);
+        self.last = out;
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::reward::RewardConfig;
+    use crate::stepper::{Hold, Stepper};
+    use astrodog_sim::Scenario;
+
+    fn scenario(extra: &str) -> Scenario {
+        Scenario::from_toml(
+            &format!(
+                "name = \"s\"\nduration_s = 5.0\ncontrol_hz = 240.0\n\
+                 gravity_mps2 = [0.0, 0.0, -0.05]\n{extra}"
+            ),
+            "test",
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn the_centroidal_map_gives_the_trunk_rate_the_simulator_shows() {
+        // from rest (zero momentum), joint motion alone turns the trunk: by
+        // -I_c^-1 H qd if the map is right
+        let robot = Robot::a1();
+        let sc = scenario("[initial]\nattitude_deg = [10.0, -20.0, 30.0]\n");
+        let mut sim = sc.build_sim(&robot, None).unwrap();
+        let mut targets = robot.nominal_pose();
+        for (k, t) in targets.iter_mut().enumerate() {
+            *t += if k % 2 == 0 { 0.3 } else { -0.2 };
+        }
+        let mut worst: f64 = 0.0;
+        for _ in 0..60 {
+            sim.step(&targets).unwrap();
+            let (ic, hm) = centroidal_map(&robot, &sim.joint_positions());
+            let qd = SVector::<f64, NUM_JOINTS>::from_column_slice(&sim.joint_velocities());
+            let want = -(ic.try_inverse().unwrap() * hm * qd);
+            let got = sim.body_rate();
+            assert!(got.norm() > 1e-3, "the legs' motion turns the trunk");
+            worst = worst.max((got - want).norm() / got.norm());
+        }
+        assert!(
+            worst < 0.02,
+            "trunk rate off the map's by {worst:.4} of itself"
+        );
+    }
+
+    #[test]
+    fn the_landing_prediction_follows_a_tumble_with_the_legs_still() {
+        let robot = Robot::a1();
+        let sc = scenario(
+            "[initial]\nattitude_deg = [40.0, 20.0, -10.0]\nbody_rate_dps = [6.0, -6.0, 4.0]\n",
+        );
+        let mut sim = sc.build_sim(&robot, None).unwrap();
+        let goal = sc.goal();
+        let st = Steering::new(&robot, goal, 1.0, 0.1);
+        let (ic, _) = centroidal_map(&robot, &robot.nominal_pose());
+        let l = sim.attitude() * (ic * sim.body_rate());
+        let start = sim.attitude();
+        let predicted = st.predict(start, &l, 4.0);
+        let still = robot.nominal_pose();
+        for _ in 0..(4.0 * 240.0) as usize {
+            sim.step(&still).unwrap();
+        }
+        let off = (predicted.inverse() * sim.attitude()).angle().to_degrees();
+        let turned = (start.inverse() * sim.attitude()).angle().to_degrees();
+        assert!(
+            turned > 20.0,
+            "the tumble turns the trunk ({turned:.1} deg)"
+        );
+        assert!(
+            off < 0.5,
+            "prediction {off:.3} deg off the simulated landing"
+        );
+    }
+
+    /// Steps a steered episode of a scenario; returns the final attitude error (deg)
+    /// and the joint speed rms over the last second (rad/s).
+    fn steered(sc: Scenario, hold_s: f64) -> (f64, f64) {
+        let robot = Robot::a1();
+        let sim = sc.build_sim(&robot, None).unwrap();
+        let goal = sc.goal();
+        let mut s = Stepper::new(sim, sc.clone(), RewardConfig::default(), 8).holding(Hold {
+            seconds: hold_s,
+            pose: crate::stepper::HoldPose::Steer,
+        });
+        let n = (sc.duration_s * sc.control_hz).round() as usize;
+        let last = (STILL_S * sc.control_hz) as usize;
+        let (mut sq, mut count) = (0.0, 0);
+        let q0 = robot.nominal_pose();
+        for k in 0..n {
+            if s.decision_due() && k < n - (hold_s * sc.control_hz) as usize {
+                s.decide(q0);
+            }
+            s.advance().unwrap();
+            if k >= n - last {
+                sq += s
+                    .sim()
+                    .joint_velocities()
+                    .iter()
+                    .map(|v| v * v)
+                    .sum::<f64>();
+                count += NUM_JOINTS;
+            }
+        }
+        let err = goal.error(&s.sim().attitude()).norm().to_degrees();
+        (err, (sq / count as f64).sqrt())
+    }
+
+    #[test]
+    fn steering_lands_a_small_error_level_with_the_legs_still_at_the_end() {
+        // still, 8 deg off level in roll and pitch: the legs turn the trunk onto the goal
+        let sc =
+            scenario("[initial]\nattitude_deg = [6.0, -5.0, 0.0]\n[target]\nfree_yaw = true\n");
+        let start = sc.build_sim(&Robot::a1(), None).unwrap().attitude();
+        let before = sc.goal().error(&start).norm().to_degrees();
+        let (after, speed) = steered(sc, 4.0);
+        assert!(before > 7.0);
+        assert!(
+            after < 0.1 * before,
+            "landing error {after:.2} deg from {before:.2}"
+        );
+        assert!(
+            speed < 0.05,
+            "joints at {speed:.3} rad/s rms in the last second"
+        );
+    }
+
+    #[test]
+    fn steering_compensates_a_slow_tumble_that_holding_still_would_not() {
+        // legs held still, this tumble carries the trunk some 9 deg off level by the end
+        let start = "[initial]\nattitude_deg = [0.0, 0.0, 0.0]\nbody_rate_dps = [1.5, -1.0, 0.0]\n[target]\nfree_yaw = true\n";
+        let (drifted, _) = steered(scenario(start), 0.0);
+        let (after, speed) = steered(scenario(start), 4.0);
+        assert!(drifted > 5.0, "the tumble alone ends {drifted:.2} deg off");
+        assert!(
+            after < 0.1 * drifted,
+            "steered to {after:.2} deg, still: {drifted:.2}"
+        );
+        assert!(
+            speed < 0.05,
+            "joints at {speed:.3} rad/s rms in the last second"
+        );
+    }
+}
