@@ -8,7 +8,9 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 #[cfg(feature = "record")]
-use astrodog_env::{run_episode, Episode, RewardConfig};
+use astrodog_env::{
+    run_episode, Episode, EpisodeMeter, EpisodeSummary, RewardConfig, StepRecord, TrajectoryFile,
+};
 #[cfg(feature = "record")]
 use astrodog_record::{Output, Recorder, RecordingMeta};
 
@@ -27,6 +29,11 @@ pub struct RecordArgs {
     /// Stream live to a running viewer: HOST:PORT or rerun+http://HOST:PORT/proxy.
     #[arg(long, value_name = "ADDR")]
     connect: Option<String>,
+    /// Instead of simulating, record this trajectory file of the scenario: one that
+    /// `astrodog run --out` wrote, or another simulator's in the same format (the MuJoCo
+    /// sim-to-sim script's).
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["policy", "script", "fidelity"])]
+    trajectory: Option<PathBuf>,
 }
 
 /// Runs `astrodog record` (an error in a build without the `record` feature).
@@ -41,31 +48,15 @@ pub fn run(_args: RecordArgs) -> Result<()> {
 /// Runs `astrodog record`.
 #[cfg(feature = "record")]
 pub fn run(args: RecordArgs) -> Result<()> {
-    let (sim, sc, mut controller) = args.episode.prepare()?;
     let output = match (&args.out, &args.connect) {
         (Some(path), _) => Output::File(path.clone()),
         (None, Some(addr)) => Output::Connect(addr.clone()),
         (None, None) => Output::Spawn,
     };
-    let meta = RecordingMeta {
-        scenario_path: args.episode.scenario.display().to_string(),
-        controller: controller.describe(),
-        controller_path: match (&args.episode.script, &args.episode.policy) {
-            (Some(p), _) => Some(p.display().to_string()),
-            (None, Some(p)) if p != "zero" => Some(p.clone()),
-            _ => None,
-        },
-        urdf: args.episode.urdf.display().to_string(),
+    let (summary, stats) = match &args.trajectory {
+        Some(file) => record_file(&args, file, &output)?,
+        None => record_episode(&args, &output)?,
     };
-    let mut recorder = Recorder::create(&output, sim.robot(), &sc, &meta)?;
-    let mut episode = Episode::new(sim, sc);
-    let summary = run_episode(
-        &mut episode,
-        controller.as_mut(),
-        RewardConfig::default(),
-        &mut [&mut recorder],
-    )?;
-    let stats = recorder.finish(&summary)?;
     eprintln!(
         "{}: {} frames, final error roll {:.2} pitch {:.2} yaw {:.2} deg -> {} (rerun {})",
         summary.scenario,
@@ -77,4 +68,81 @@ pub fn run(args: RecordArgs) -> Result<()> {
         astrodog_record::rerun_version(),
     );
     Ok(())
+}
+
+/// Simulates the episode, the recorder one of the runner's sinks.
+#[cfg(feature = "record")]
+fn record_episode(
+    args: &RecordArgs,
+    output: &Output,
+) -> Result<(EpisodeSummary, astrodog_record::RecordingStats)> {
+    let (sim, sc, mut controller) = args.episode.prepare()?;
+    let meta = RecordingMeta {
+        scenario_path: args.episode.scenario.display().to_string(),
+        controller: controller.describe(),
+        controller_path: match (&args.episode.script, &args.episode.policy) {
+            (Some(p), _) => Some(p.display().to_string()),
+            (None, Some(p)) if p != "zero" => Some(p.clone()),
+            _ => None,
+        },
+        urdf: args.episode.urdf.display().to_string(),
+    };
+    let mut recorder = Recorder::create(output, sim.robot(), &sc, &meta)?;
+    let mut episode = Episode::new(sim, sc);
+    let summary = run_episode(
+        &mut episode,
+        controller.as_mut(),
+        RewardConfig::default(),
+        &mut [&mut recorder],
+    )?;
+    let stats = recorder.finish(&summary)?;
+    Ok((summary, stats))
+}
+
+/// Records a trajectory file's frames against the scenario, measured as `run` measures
+/// an episode.
+#[cfg(feature = "record")]
+fn record_file(
+    args: &RecordArgs,
+    file: &std::path::Path,
+    output: &Output,
+) -> Result<(EpisodeSummary, astrodog_record::RecordingStats)> {
+    let robot = crate::load_robot(&args.episode.urdf)?;
+    let sc = astrodog_sim::Scenario::from_file(&args.episode.scenario)?;
+    let traj = TrajectoryFile::read(file, &robot)?;
+    if let Some(name) = traj.scenario.as_ref().filter(|n| **n != sc.name) {
+        anyhow::bail!(
+            "{} is a trajectory of scenario {name:?}, not of {:?} ({})",
+            file.display(),
+            sc.name,
+            args.episode.scenario.display()
+        );
+    }
+    if (traj.control_hz - sc.control_hz).abs() > 1e-9 {
+        anyhow::bail!(
+            "{} runs at {} Hz, its scenario at {} Hz",
+            file.display(),
+            traj.control_hz,
+            sc.control_hz
+        );
+    }
+    let controller = traj
+        .controller
+        .clone()
+        .unwrap_or_else(|| "trajectory file".into());
+    let meta = RecordingMeta {
+        scenario_path: args.episode.scenario.display().to_string(),
+        controller: controller.clone(),
+        controller_path: Some(file.display().to_string()),
+        urdf: args.episode.urdf.display().to_string(),
+    };
+    let mut recorder = Recorder::create(output, &robot, &sc, &meta)?;
+    let mut meter = EpisodeMeter::new(&sc, &robot);
+    for (frame, reward) in traj.frames.iter().zip(&traj.rewards) {
+        meter.add(frame, reward.get("total").copied().unwrap_or(0.0));
+        recorder.log_frame(&robot, &StepRecord { frame, reward })?;
+    }
+    let summary = meter.summary(&controller);
+    let stats = recorder.finish(&summary)?;
+    Ok((summary, stats))
 }

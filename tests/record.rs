@@ -240,3 +240,171 @@ fn record_refuses_bad_inputs_in_one_line() {
     assert!(!out.exists());
     assert!(!tmp("never.rrd.partial").exists());
 }
+
+#[test]
+fn record_of_a_trajectory_file_logs_what_simulating_it_logs() {
+    // a file of `astrodog run`, and the same file as another simulator writes it:
+    // without link poses (posed by forward kinematics), Euler angles, targets, momentum
+    let seconds = 0.5;
+    let scenario = short_cat_righting(seconds);
+    let script = "tests/scenarios/scripts/cat_righting.toml";
+    let (json, bare) = (tmp("traj_run.json"), tmp("traj_bare.json"));
+    let o = astrodog(&[
+        "run",
+        "--scenario",
+        s(&scenario),
+        "--script",
+        script,
+        "--out",
+        s(&json),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let mut doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).expect("read")).expect("json");
+    for f in doc["frames"].as_array_mut().expect("frames") {
+        let f = f.as_object_mut().expect("frame");
+        for key in [
+            "link_poses",
+            "euler_deg",
+            "targets",
+            "com",
+            "linear_momentum",
+            "angular_momentum",
+            "angular_momentum_scale",
+            "base_angvel",
+        ] {
+            assert!(f.remove(key).is_some(), "{key}");
+        }
+    }
+    std::fs::write(&bare, doc.to_string()).expect("write");
+
+    let (sim_rrd, run_rrd, bare_rrd) = (tmp("t_sim.rrd"), tmp("t_run.rrd"), tmp("t_bare.rrd"));
+    let o = astrodog(&[
+        "record",
+        "--scenario",
+        s(&scenario),
+        "--script",
+        script,
+        "--out",
+        s(&sim_rrd),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for (file, rrd) in [(&json, &run_rrd), (&bare, &bare_rrd)] {
+        let o = astrodog(&[
+            "record",
+            "--scenario",
+            s(&scenario),
+            "--trajectory",
+            s(file),
+            "--out",
+            s(rrd),
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    let sim = LoadedRecording::open(&sim_rrd).expect("simulated recording");
+    let n = doc["frames"].as_array().expect("frames").len();
+    for rrd in [&run_rrd, &bare_rrd] {
+        let r = LoadedRecording::open(rrd).expect("recording of a file");
+        assert_eq!(r.step_range(), sim.step_range());
+        assert_eq!(
+            r.property("astrodog", "controller_file").as_deref(),
+            Some(s(if rrd == &run_rrd { &json } else { &bare }))
+        );
+        for entity in [
+            "/robot/trunk",
+            "/robot/trunk/FL_hip/FL_thigh/FL_calf",
+            "/robot/trunk/RR_hip/RR_thigh/RR_calf/RR_foot",
+        ] {
+            let (a, b) = (sim.transforms(entity), r.transforms(entity));
+            assert_eq!(a.len(), n, "{entity}");
+            assert_eq!(b.len(), n, "{entity}");
+            for ((_, ta, qa), (_, tb, qb)) in a.iter().zip(&b) {
+                for k in 0..3 {
+                    assert!((ta[k] - tb[k]).abs() < 1e-5, "{entity}: {ta:?} vs {tb:?}");
+                }
+                let dot: f32 = qa.iter().zip(qb).map(|(x, y)| x * y).sum();
+                assert!(dot.abs() > 1.0 - 1e-5, "{entity}: {qa:?} vs {qb:?}");
+            }
+        }
+        for axis in layout::AXES {
+            let p = format!("/attitude/{axis}/actual");
+            for ((_, a), (_, b)) in sim.scalars(&p).iter().zip(&r.scalars(&p)) {
+                assert!((a - b).abs() < 1e-6, "{p}: {a} vs {b}");
+            }
+        }
+        for field in [
+            "final_error_deg",
+            "work_j",
+            "joint_speed_rms_end",
+            "success",
+        ] {
+            assert_eq!(
+                r.property("summary", field),
+                sim.property("summary", field),
+                "{field}"
+            );
+        }
+    }
+
+    // a file that is not one, of another scenario, or beside --script: one line
+    let other = tmp("other.toml");
+    std::fs::write(
+        &other,
+        std::fs::read_to_string(&scenario)
+            .expect("read")
+            .replace("name = \"cat_righting\"", "name = \"other\""),
+    )
+    .expect("write");
+    let out = tmp("never_t.rrd");
+    let never = s(&out);
+    fails_with(
+        astrodog(&[
+            "record",
+            "--scenario",
+            s(&other),
+            "--trajectory",
+            s(&json),
+            "--out",
+            never,
+        ]),
+        "another scenario's trajectory",
+        "not of \"other\"",
+    );
+    let broken = tmp("broken.json");
+    std::fs::write(
+        &broken,
+        r#"{"format":"astrodog-trajectory/1","control_hz":240.0,"frames":[]}"#,
+    )
+    .expect("write");
+    fails_with(
+        astrodog(&[
+            "record",
+            "--scenario",
+            s(&scenario),
+            "--trajectory",
+            s(&broken),
+            "--out",
+            never,
+        ]),
+        "no frames",
+        "no frames",
+    );
+    // (clap's own usage error)
+    let o = astrodog(&[
+        "record",
+        "--scenario",
+        s(&scenario),
+        "--trajectory",
+        s(&json),
+        "--script",
+        script,
+        "--out",
+        never,
+    ]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("cannot be used with"));
+    assert!(!out.exists());
+    for p in [&json, &bare, &sim_rrd, &run_rrd, &bare_rrd, &other, &broken] {
+        let _ = std::fs::remove_file(p);
+    }
+}

@@ -19,10 +19,10 @@ pub use mdp::{
 };
 pub use reward::{attitude_error, RewardConfig, RewardInput, RewardState, RewardTerms};
 pub use runner::{
-    run_episode, run_stepper, Episode, EpisodeSummary, FrameSink, StepRecord,
+    run_episode, run_stepper, Episode, EpisodeMeter, EpisodeSummary, FrameSink, StepRecord,
     LANDING_MAX_JOINT_SPEED_RMS, LANDING_WINDOW_S,
 };
 pub use stepper::{decides_at, hold_start, steers_at, Hold, HoldPose, Sensed, Stepper, FEET};
-pub use trajectory::TrajectoryWriter;
+pub use trajectory::{TrajectoryFile, TrajectoryWriter};
 
 pub use astrodog_sim::{Frame, Robot, Scenario, Sim};

@@ -7,7 +7,7 @@ use serde::Serialize;
 
 use crate::controller::Controller;
 use crate::reward::{attitude_error, RewardConfig};
-use crate::stepper::{Stepper, FEET};
+use crate::stepper::{below_trunk, Stepper, FEET};
 
 /// One control step as the sinks see it: the frame and its reward terms.
 pub struct StepRecord<'a> {
@@ -107,83 +107,24 @@ pub fn run_episode(
 }
 
 /// Runs a stepper's episode to its end with a controller, handing every frame to the
-/// sinks, and measures it.
+/// sinks, and measures it ([`EpisodeMeter`]).
 pub fn run_stepper(
     stepper: &mut Stepper,
     controller: &mut dyn Controller,
     sinks: &mut [&mut dyn FrameSink],
 ) -> Result<EpisodeSummary> {
     let sc = stepper.scenario().clone();
-    let goal = *stepper.goal();
-    let steps = sc.num_steps();
-    let dt = 1.0 / sc.control_hz;
-    let tol = sc.success.as_ref().map(|s| s.tolerance_deg);
+    let mut meter = EpisodeMeter::new(&sc, stepper.sim().robot());
     let mut frame = stepper.sim().frame();
-    let l0 = nalgebra::Vector3::from(frame.angular_momentum);
-    let mut scale_max = frame.angular_momentum_scale;
-    let mut drift_max: f64 = 0.0;
-    let mut max_err = [0.0f64; 3];
-    let mut within_since: Option<f64> = None;
-    let mut cross_ok = true;
-    let mut cross_max: f64 = 0.0;
-    let turned: [bool; 3] = std::array::from_fn(|k| {
-        (sc.initial.attitude_deg[k] - sc.target.attitude_deg[k]).abs() > 1e-9
-    });
-    let mut total_reward = 0.0;
-    let mut collision_steps = 0;
-    let mut last_err = [0.0; 3];
-    let mut work = 0.0;
-    let window_start = sc.duration_s - LANDING_WINDOW_S;
-    let (mut window_n, mut speed_sq, mut torque_sq, mut window_collisions) = (0usize, 0.0, 0.0, 0);
-    for i in 0..=steps {
+    for i in 0..=sc.num_steps() {
         let terms = if i > 0 {
             let r = stepper.control_step(controller)?;
             frame = stepper.sim().frame();
-            total_reward += r.total;
-            work += frame
-                .tau
-                .iter()
-                .zip(&frame.qd)
-                .map(|(t, v)| (t * v).abs())
-                .sum::<f64>()
-                * dt;
             r.to_map()
         } else {
             stepper.initial_terms().to_map()
         };
-        let colliding = !frame.self_collisions.is_empty();
-        if colliding {
-            collision_steps += 1;
-        }
-        if frame.t >= window_start - 1e-9 {
-            window_n += 1;
-            speed_sq += frame.qd.iter().map(|v| v * v).sum::<f64>() / NUM_JOINTS as f64;
-            torque_sq += frame.tau.iter().map(|v| v * v).sum::<f64>() / NUM_JOINTS as f64;
-            window_collisions += usize::from(colliding);
-        }
-        let e = attitude_error(&frame, &goal).map(f64::to_degrees);
-        last_err = [e.x, e.y, e.z];
-        for k in 0..3 {
-            if !turned[k] {
-                cross_max = cross_max.max(last_err[k].abs());
-            }
-            max_err[k] = max_err[k].max(last_err[k].abs());
-        }
-        if let Some(c) = sc.success.as_ref().and_then(|s| s.cross_axis_deg) {
-            for k in 0..3 {
-                if !turned[k] && last_err[k].abs() > c {
-                    cross_ok = false;
-                }
-            }
-        }
-        match tol {
-            Some(t) if last_err.iter().all(|x| x.abs() <= t) => {
-                within_since.get_or_insert(frame.t);
-            }
-            _ => within_since = None,
-        }
-        scale_max = scale_max.max(frame.angular_momentum_scale);
-        drift_max = drift_max.max((nalgebra::Vector3::from(frame.angular_momentum) - l0).norm());
+        meter.add(&frame, terms.get("total").copied().unwrap_or(0.0));
         let rec = StepRecord {
             frame: &frame,
             reward: &terms,
@@ -192,40 +133,175 @@ pub fn run_stepper(
             s.frame(stepper.sim(), &rec)?;
         }
     }
-    let success = sc.success.as_ref().map(|s| {
-        let by = s.within_s.unwrap_or(sc.duration_s);
-        within_since.is_some_and(|t| t <= by + 1e-9) && cross_ok
-    });
-    let n = window_n.max(1) as f64;
-    let joint_speed_rms = (speed_sq / n).sqrt();
-    let feet_under = stepper.feet_under();
-    let landing_ready = tol.map(|t| {
-        last_err.iter().all(|x| x.abs() <= t)
-            && joint_speed_rms <= LANDING_MAX_JOINT_SPEED_RMS
-            && window_collisions == 0
-            && feet_under == FEET.len()
-    });
-    Ok(EpisodeSummary {
-        scenario: sc.name.clone(),
-        controller: controller.describe(),
-        steps,
-        final_error_deg: last_err,
-        max_error_deg: max_err,
-        time_to_tolerance_s: within_since,
-        max_cross_axis_error_deg: cross_max,
-        success,
-        total_reward,
-        self_collision_steps: collision_steps,
-        angular_momentum_drift: if scale_max > 0.0 {
-            drift_max / scale_max
+    Ok(meter.summary(&controller.describe()))
+}
+
+/// What an episode's summary reports, measured frame by frame: the one measurement of
+/// an episode, whether the frames come from astrodog's stepper or from a trajectory
+/// file (another simulator's).
+pub struct EpisodeMeter {
+    scenario: Scenario,
+    goal: astrodog_sim::attitude::Goal,
+    /// The feet's link indices.
+    feet: Vec<usize>,
+    turned: [bool; 3],
+    frames: usize,
+    l0: nalgebra::Vector3<f64>,
+    scale_max: f64,
+    drift_max: f64,
+    max_err: [f64; 3],
+    last_err: [f64; 3],
+    within_since: Option<f64>,
+    cross_ok: bool,
+    cross_max: f64,
+    total_reward: f64,
+    collision_steps: usize,
+    work: f64,
+    window: (usize, f64, f64, usize),
+    feet_under: usize,
+}
+
+impl EpisodeMeter {
+    /// A meter for a scenario's episode of a robot.
+    pub fn new(scenario: &Scenario, robot: &astrodog_sim::Robot) -> Self {
+        let sc = scenario;
+        Self {
+            goal: sc.goal(),
+            feet: FEET.iter().filter_map(|f| robot.link_index(f)).collect(),
+            turned: std::array::from_fn(|k| {
+                (sc.initial.attitude_deg[k] - sc.target.attitude_deg[k]).abs() > 1e-9
+            }),
+            scenario: sc.clone(),
+            frames: 0,
+            l0: nalgebra::Vector3::zeros(),
+            scale_max: 0.0,
+            drift_max: 0.0,
+            max_err: [0.0; 3],
+            last_err: [0.0; 3],
+            within_since: None,
+            cross_ok: true,
+            cross_max: 0.0,
+            total_reward: 0.0,
+            collision_steps: 0,
+            work: 0.0,
+            window: (0, 0.0, 0.0, 0),
+            feet_under: 0,
+        }
+    }
+
+    /// Adds the next frame (the first is the start, at t = 0) and its reward.
+    pub fn add(&mut self, frame: &Frame, reward: f64) {
+        let sc = &self.scenario;
+        if self.frames == 0 {
+            self.l0 = nalgebra::Vector3::from(frame.angular_momentum);
         } else {
-            0.0
-        },
-        work_j: work,
-        joint_speed_rms_end: joint_speed_rms,
-        torque_rms_end: (torque_sq / n).sqrt(),
-        self_collision_steps_end: window_collisions,
-        feet_under_trunk_end: feet_under,
-        landing_ready,
-    })
+            self.total_reward += reward;
+            let dt = 1.0 / sc.control_hz;
+            self.work += frame
+                .tau
+                .iter()
+                .zip(&frame.qd)
+                .map(|(t, v)| (t * v).abs())
+                .sum::<f64>()
+                * dt;
+        }
+        self.frames += 1;
+        let colliding = !frame.self_collisions.is_empty();
+        self.collision_steps += usize::from(colliding);
+        if frame.t >= sc.duration_s - LANDING_WINDOW_S - 1e-9 {
+            let w = &mut self.window;
+            w.0 += 1;
+            w.1 += frame.qd.iter().map(|v| v * v).sum::<f64>() / NUM_JOINTS as f64;
+            w.2 += frame.tau.iter().map(|v| v * v).sum::<f64>() / NUM_JOINTS as f64;
+            w.3 += usize::from(colliding);
+        }
+        let e = attitude_error(frame, &self.goal).map(f64::to_degrees);
+        self.last_err = [e.x, e.y, e.z];
+        let cross_limit = sc.success.as_ref().and_then(|s| s.cross_axis_deg);
+        for k in 0..3 {
+            let err = self.last_err[k].abs();
+            if !self.turned[k] {
+                self.cross_max = self.cross_max.max(err);
+                if cross_limit.is_some_and(|c| err > c) {
+                    self.cross_ok = false;
+                }
+            }
+            self.max_err[k] = self.max_err[k].max(err);
+        }
+        match sc.success.as_ref().map(|s| s.tolerance_deg) {
+            Some(t) if self.last_err.iter().all(|x| x.abs() <= t) => {
+                self.within_since.get_or_insert(frame.t);
+            }
+            _ => self.within_since = None,
+        }
+        self.scale_max = self.scale_max.max(frame.angular_momentum_scale);
+        self.drift_max = self
+            .drift_max
+            .max((nalgebra::Vector3::from(frame.angular_momentum) - self.l0).norm());
+        self.feet_under = feet_under(frame, &self.feet);
+    }
+
+    /// The summary of the frames added, for the controller described.
+    pub fn summary(&self, controller: &str) -> EpisodeSummary {
+        let sc = &self.scenario;
+        let tol = sc.success.as_ref().map(|s| s.tolerance_deg);
+        let success = sc.success.as_ref().map(|s| {
+            let by = s.within_s.unwrap_or(sc.duration_s);
+            self.within_since.is_some_and(|t| t <= by + 1e-9) && self.cross_ok
+        });
+        let (window_n, speed_sq, torque_sq, window_collisions) = self.window;
+        let n = window_n.max(1) as f64;
+        let joint_speed_rms = (speed_sq / n).sqrt();
+        let landing_ready = tol.map(|t| {
+            self.last_err.iter().all(|x| x.abs() <= t)
+                && joint_speed_rms <= LANDING_MAX_JOINT_SPEED_RMS
+                && window_collisions == 0
+                && self.feet_under == FEET.len()
+        });
+        EpisodeSummary {
+            scenario: sc.name.clone(),
+            controller: controller.to_string(),
+            steps: self.frames.saturating_sub(1),
+            final_error_deg: self.last_err,
+            max_error_deg: self.max_err,
+            time_to_tolerance_s: self.within_since,
+            max_cross_axis_error_deg: self.cross_max,
+            success,
+            total_reward: self.total_reward,
+            self_collision_steps: self.collision_steps,
+            angular_momentum_drift: if self.scale_max > 0.0 {
+                self.drift_max / self.scale_max
+            } else {
+                0.0
+            },
+            work_j: self.work,
+            joint_speed_rms_end: joint_speed_rms,
+            torque_rms_end: (torque_sq / n).sqrt(),
+            self_collision_steps_end: window_collisions,
+            feet_under_trunk_end: self.feet_under,
+            landing_ready,
+        }
+    }
+}
+
+/// How many of the feet (link indices) lie below the trunk's plane (trunk frame) in a
+/// frame's link poses.
+fn feet_under(frame: &Frame, feet: &[usize]) -> usize {
+    let pose = |p: &[f64; 7]| {
+        (
+            nalgebra::Vector3::new(p[0], p[1], p[2]),
+            nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                p[3], p[4], p[5], p[6],
+            )),
+        )
+    };
+    let Some(trunk) = frame.link_poses.first() else {
+        return 0;
+    };
+    below_trunk(
+        pose(trunk),
+        feet.iter()
+            .filter_map(|&i| frame.link_poses.get(i))
+            .map(|p| pose(p).0),
+    )
 }

@@ -113,6 +113,15 @@ pub fn steers_at(tick: usize, decimation: usize, hold_from: usize) -> bool {
     tick >= hold_from && tick % decimation.max(1) == 0
 }
 
+/// How many of the points (world frame) lie below the plane of the trunk at `trunk`
+/// (position, attitude): below its origin along its own z axis.
+pub(crate) fn below_trunk(
+    (p0, r0): (Vector3<f64>, UnitQuaternion<f64>),
+    points: impl Iterator<Item = Vector3<f64>>,
+) -> usize {
+    points.filter(|p| (r0.inverse() * (p - p0)).z < 0.0).count()
+}
+
 /// A standard normal draw (Box-Muller), so that noise needs no further dependency.
 fn normal(rng: &mut ChaCha8Rng) -> f64 {
     let u1: f64 = 1.0 - rng.random::<f64>();
@@ -379,11 +388,10 @@ impl Stepper {
 
     /// How many of the four feet are below the trunk's plane (in the trunk frame).
     pub fn feet_under(&self) -> usize {
-        let (p0, r0) = self.sim.link_pose(0);
-        self.feet
-            .iter()
-            .filter(|&&i| (r0.inverse() * (self.sim.link_pose(i).0 - p0)).z < 0.0)
-            .count()
+        below_trunk(
+            self.sim.link_pose(0),
+            self.feet.iter().map(|&i| self.sim.link_pose(i).0),
+        )
     }
 
     /// The reward terms of the initial state, which no step earned (the attitude terms

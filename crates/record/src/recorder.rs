@@ -474,7 +474,9 @@ impl Recorder {
             .map_err(|e| log_err(&p, e))
     }
 
-    fn log_frame(&mut self, robot: &Robot, rec: &StepRecord<'_>) -> Result<()> {
+    /// Logs the next frame of a robot's episode: what [`FrameSink::frame`] does for
+    /// frames of astrodog's simulator, for frames from elsewhere (a trajectory file).
+    pub fn log_frame(&mut self, robot: &Robot, rec: &StepRecord<'_>) -> Result<()> {
         let f = rec.frame;
         let n = robot.links.len();
         if f.link_poses.len() != n || self.links.len() != n {

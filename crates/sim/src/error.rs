@@ -44,6 +44,14 @@ pub enum SimError {
         /// What is wrong, in one line.
         reason: String,
     },
+    /// A trajectory file is malformed or does not fit the robot.
+    #[error("invalid trajectory {path}: {reason}")]
+    Trajectory {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong, in one line.
+        reason: String,
+    },
     /// A configuration value is out of range.
     #[error("invalid configuration: {0}")]
     Config(String),
