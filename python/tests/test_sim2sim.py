@@ -2,7 +2,10 @@
 scenario's start, written as astrodog's trajectory JSON."""
 
 import json
+import os
+import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -34,6 +37,20 @@ def test_the_pitch_policy_levels_the_robot_in_mujoco_and_the_file_fits_the_contr
     # the drive honours the URDF: torques within the effort, joint speeds within the limit
     assert max(abs(t) for f in frames for t in f["tau"]) <= 33.5 + 1e-9
     assert max(abs(v) for f in frames for v in f["qd"]) <= 21.0 + 1e-6
+    # astrodog's Rerun recorder takes MuJoCo's file as it takes its own
+    binary = Path(os.environ.get("ASTRODOG_BIN", ROOT / "target/debug/astrodog"))
+    assert binary.exists(), f"{binary}: the CLI is built by the test command (cargo test) before these tests"
+    rrd = tmp_path / "pitch.rrd"
+    done = subprocess.run(
+        [str(binary), "record", "--scenario", str(ROOT / "tests/scenarios/pitch.toml"), "--trajectory", str(out), "--out", str(rrd)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
+    if "without the `record` feature" in done.stderr:
+        pytest.skip("astrodog built without Rerun")
+    assert done.returncode == 0, done.stderr
+    assert "1921 frames" in done.stderr and rrd.stat().st_size > 0
 
 
 def test_the_speed_limit_cut_keeps_the_robots_momentum():
