@@ -1031,6 +1031,29 @@ fn joints(v: &[f64], what: &str) -> PyResult<[f64; NUM_JOINTS]> {
     })
 }
 
+/// What a controller senses of a state another simulator gives in numbers, at time `t`
+/// of a scenario's episode.
+fn sensed_of(
+    sc: &Scenario,
+    t: f64,
+    q: &[f64],
+    qd: &[f64],
+    quat_wxyz: &[f64],
+    body_rate: &[f64],
+) -> PyResult<Sensed> {
+    let rate: [f64; 3] = body_rate
+        .try_into()
+        .map_err(|_| PyValueError::new_err("body_rate has 3 values"))?;
+    Ok(Sensed {
+        t,
+        time_left: (sc.duration_s - t).max(0.0),
+        q: joints(q, "q")?,
+        qd: joints(qd, "qd")?,
+        attitude: quat(quat_wxyz)?,
+        body_rate: rate.into(),
+    })
+}
+
 #[pymethods]
 impl Flight {
     /// The scenario file and the policy file (checked to fit, as `astrodog run` checks).
@@ -1157,19 +1180,8 @@ impl Flight {
                 "this policy's landing hold steers: hold_targets needs q, qd, quat_wxyz and body_rate",
             ));
         };
-        let rate: [f64; 3] = body_rate
-            .as_slice()
-            .try_into()
-            .map_err(|_| PyValueError::new_err("body_rate has 3 values"))?;
         let t = step as f64 / self.scenario.control_hz;
-        let sensed = Sensed {
-            t,
-            time_left: (self.scenario.duration_s - t).max(0.0),
-            q: joints(&q, "q")?,
-            qd: joints(&qd, "qd")?,
-            attitude: quat(&quat_wxyz)?,
-            body_rate: rate.into(),
-        };
+        let sensed = sensed_of(&self.scenario, t, &q, &qd, &quat_wxyz, &body_rate)?;
         let dt = self.decimation as f64 / self.scenario.control_hz;
         Ok(Some(steering.targets(&sensed, dt).to_vec()))
     }
@@ -1193,18 +1205,7 @@ impl Flight {
         if !t.is_finite() {
             return Err(PyValueError::new_err("t must be finite"));
         }
-        let rate: [f64; 3] = body_rate
-            .as_slice()
-            .try_into()
-            .map_err(|_| PyValueError::new_err("body_rate has 3 values"))?;
-        let sensed = Sensed {
-            t,
-            time_left: (self.scenario.duration_s - t).max(0.0),
-            q: joints(&q, "q")?,
-            qd: joints(&qd, "qd")?,
-            attitude: quat(&quat_wxyz)?,
-            body_rate: rate.into(),
-        };
+        let sensed = sensed_of(&self.scenario, t, &q, &qd, &quat_wxyz, &body_rate)?;
         if previous_action.len() != NUM_JOINTS {
             return Err(PyValueError::new_err("previous_action has 12 values"));
         }
