@@ -20,7 +20,15 @@ fn centroidal(
     q: &[f64; NUM_JOINTS],
     qd: &[f64; NUM_JOINTS],
 ) -> (Matrix3<f64>, Vector3<f64>) {
-    let poses = robot.forward_kinematics(q);
+    centroidal_at(robot, &robot.forward_kinematics(q), qd)
+}
+
+/// [`centroidal`] for the link poses of a configuration (its forward kinematics).
+fn centroidal_at(
+    robot: &Robot,
+    poses: &[crate::robot::Pose],
+    qd: &[f64; NUM_JOINTS],
+) -> (Matrix3<f64>, Vector3<f64>) {
     let n = robot.links.len();
     let mut w = vec![Vector3::zeros(); n];
     let mut v_origin = vec![Vector3::zeros(); n];
@@ -64,12 +72,15 @@ pub fn centroidal_map(
     robot: &Robot,
     q: &[f64; NUM_JOINTS],
 ) -> (Matrix3<f64>, SMatrix<f64, 3, NUM_JOINTS>) {
+    // h is linear in qd: its columns are the unit joint speeds' momenta, all at the
+    // same link poses
+    let poses = robot.forward_kinematics(q);
     let mut h = SMatrix::<f64, 3, NUM_JOINTS>::zeros();
     let mut ic = Matrix3::zeros();
     for k in 0..NUM_JOINTS {
         let mut e = [0.0; NUM_JOINTS];
         e[k] = 1.0;
-        let (i, col) = centroidal(robot, q, &e);
+        let (i, col) = centroidal_at(robot, &poses, &e);
         ic = i;
         h.set_column(k, &col);
     }
