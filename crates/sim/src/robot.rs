@@ -57,6 +57,14 @@ impl Pose {
     }
 
     /// Composition `self * other`.
+    fn to_urdf(self) -> urdf_rs::Pose {
+        let (r, p, y) = self.rotation.euler_angles();
+        urdf_rs::Pose {
+            xyz: urdf_rs::Vec3(self.translation.into()),
+            rpy: urdf_rs::Vec3([r, p, y]),
+        }
+    }
+
     pub fn mul(&self, other: &Pose) -> Pose {
         Pose {
             translation: self.translation + self.rotation * other.translation,
@@ -166,6 +174,24 @@ pub struct Robot {
     pub links: Vec<Link>,
     /// Limits of the actuated joints in [`JOINT_NAMES`] order.
     pub limits: [JointLimits; NUM_JOINTS],
+}
+
+/// The rigid bodies of a [`Robot`] ([`Robot::bodies`]).
+#[derive(Clone, Debug)]
+pub(crate) struct Bodies {
+    /// The URDF handed to rapier: merged links removed, their inertials and collision
+    /// shapes added to their bodies'.
+    pub urdf: urdf_rs::Robot,
+    /// For each link: the link whose body it belongs to (itself unless merged).
+    pub body_of: Vec<usize>,
+    /// For each link: its pose in its body's frame (the identity unless merged).
+    pub in_body: Vec<Pose>,
+    /// For each body (indexed by its link): the body's mass, centre of mass and inertia
+    /// in its frame; for a merged link its own.
+    pub inertial: Vec<Inertial>,
+    /// For each body (indexed by its link): the link each of its collision shapes
+    /// comes from, in the URDF's order, the merged links' last; empty for merged links.
+    pub collision_owner: Vec<Vec<usize>>,
 }
 
 impl Robot {
@@ -384,6 +410,107 @@ impl Robot {
         self.links.iter().map(|l| l.name.clone()).collect()
     }
 
+    /// The robot as the rigid bodies the simulator moves: a link joined to its parent by
+    /// a fixed joint (the A1's feet) is merged into its parent's body, with its mass,
+    /// inertia and collision shapes, so that rapier's multibody holds one link per moving
+    /// body (13 for the A1, not 17). Every link keeps its name, pose and contacts.
+    pub(crate) fn bodies(&self) -> Bodies {
+        let n = self.links.len();
+        let mut body_of: Vec<usize> = (0..n).collect();
+        let mut in_body = vec![Pose::identity(); n];
+        for (i, link) in self.links.iter().enumerate() {
+            if let (Some(p), Some(j)) = (link.parent, &link.parent_joint) {
+                if j.actuated.is_none() {
+                    body_of[i] = body_of[p];
+                    in_body[i] = in_body[p].mul(&j.origin);
+                }
+            }
+        }
+        let mut inertial: Vec<Inertial> = self.links.iter().map(|l| l.inertial).collect();
+        let mut collision_owner: Vec<Vec<usize>> = self
+            .links
+            .iter()
+            .enumerate()
+            .map(|(i, l)| vec![i; l.collision.len()])
+            .collect();
+        let mut urdf = self.urdf.clone();
+        let urdf_index: HashMap<String, usize> = urdf
+            .links
+            .iter()
+            .enumerate()
+            .map(|(u, l)| (l.name.clone(), u))
+            .collect();
+        for b in (0..n).filter(|&b| body_of[b] == b) {
+            let members: Vec<usize> = (0..n).filter(|&i| body_of[i] == b).collect();
+            if members.len() == 1 {
+                continue;
+            }
+            let mass: f64 = members.iter().map(|&i| self.links[i].inertial.mass).sum();
+            let com = members
+                .iter()
+                .map(|&i| {
+                    in_body[i].transform_point(&self.links[i].inertial.com)
+                        * self.links[i].inertial.mass
+                })
+                .sum::<Vector3<f64>>()
+                / mass;
+            let mut inertia = Matrix3::zeros();
+            for &i in &members {
+                let l = &self.links[i].inertial;
+                let r = in_body[i].rotation.to_rotation_matrix();
+                let d = in_body[i].transform_point(&l.com) - com;
+                inertia += r.matrix() * l.inertia * r.matrix().transpose()
+                    + (Matrix3::identity() * d.norm_squared() - d * d.transpose()) * l.mass;
+            }
+            inertial[b] = Inertial { mass, com, inertia };
+            let ub = urdf_index[&self.links[b].name];
+            urdf.links[ub].inertial = urdf_rs::Inertial {
+                origin: urdf_rs::Pose {
+                    xyz: urdf_rs::Vec3(com.into()),
+                    rpy: urdf_rs::Vec3([0.0; 3]),
+                },
+                mass: urdf_rs::Mass { value: mass },
+                inertia: urdf_rs::Inertia {
+                    ixx: inertia[(0, 0)],
+                    ixy: inertia[(0, 1)],
+                    ixz: inertia[(0, 2)],
+                    iyy: inertia[(1, 1)],
+                    iyz: inertia[(1, 2)],
+                    izz: inertia[(2, 2)],
+                },
+            };
+            for &i in members.iter().filter(|&&i| i != b) {
+                let merged = urdf.links[urdf_index[&self.links[i].name]]
+                    .collision
+                    .clone();
+                for mut c in merged {
+                    c.origin = in_body[i].mul(&Pose::from_urdf(&c.origin)).to_urdf();
+                    urdf.links[ub].collision.push(c);
+                    collision_owner[b].push(i);
+                }
+                collision_owner[i].clear();
+            }
+        }
+        // joints into merged links go; joints out of them start from their body
+        let merged_name =
+            |name: &str| -> Option<usize> { self.link_index(name).filter(|&i| body_of[i] != i) };
+        urdf.joints.retain(|j| merged_name(&j.child.link).is_none());
+        for j in &mut urdf.joints {
+            if let Some(i) = merged_name(&j.parent.link) {
+                j.origin = in_body[i].mul(&Pose::from_urdf(&j.origin)).to_urdf();
+                j.parent.link = self.links[body_of[i]].name.clone();
+            }
+        }
+        urdf.links.retain(|l| merged_name(&l.name).is_none());
+        Bodies {
+            urdf,
+            body_of,
+            in_body,
+            inertial,
+            collision_owner,
+        }
+    }
+
     /// Poses of every link in the root frame for joint angles `q` (forward kinematics,
     /// written independently of rapier).
     pub fn forward_kinematics(&self, q: &[f64; NUM_JOINTS]) -> Vec<Pose> {
@@ -455,4 +582,61 @@ fn convert_geometry(origin: &urdf_rs::Pose, g: &urdf_rs::Geometry, link: &str) -
         origin: Pose::from_urdf(origin),
         shape,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_feet_merge_into_their_calves_with_mass_inertia_and_shapes() {
+        let robot = Robot::a1();
+        let b = robot.bodies();
+        assert_eq!(b.urdf.links.len(), 13);
+        assert_eq!(b.urdf.joints.len(), 12);
+        let total: f64 = (0..robot.links.len())
+            .filter(|&i| b.body_of[i] == i)
+            .map(|i| b.inertial[i].mass)
+            .sum();
+        assert!((total - robot.total_mass()).abs() < 1e-12);
+        for leg in ["FL", "FR", "RL", "RR"] {
+            let foot = robot.link_index(&format!("{leg}_foot")).unwrap();
+            let calf = robot.link_index(&format!("{leg}_calf")).unwrap();
+            assert_eq!(b.body_of[foot], calf);
+            assert!(b.collision_owner[foot].is_empty());
+            assert_eq!(
+                b.collision_owner[calf]
+                    .iter()
+                    .filter(|&&o| o == foot)
+                    .count(),
+                robot.links[foot].collision.len()
+            );
+            // the foot's shapes sit where the foot is, in the calf's frame
+            let j = robot.links[foot].parent_joint.as_ref().unwrap().origin;
+            let merged = &b
+                .urdf
+                .links
+                .iter()
+                .find(|l| l.name == robot.links[calf].name)
+                .unwrap();
+            let last = merged.collision.last().unwrap();
+            let expect = j.mul(&robot.links[foot].collision.last().unwrap().origin);
+            assert!((Vector3::from(last.origin.xyz.0) - expect.translation).norm() < 1e-12);
+            // the body's centre of mass lies between the calf's and the foot's
+            let (mc, mf) = (
+                robot.links[calf].inertial.mass,
+                robot.links[foot].inertial.mass,
+            );
+            let com = (robot.links[calf].inertial.com * mc
+                + j.transform_point(&robot.links[foot].inertial.com) * mf)
+                / (mc + mf);
+            assert!((b.inertial[calf].com - com).norm() < 1e-12);
+            // parallel axes: the merged inertia exceeds the sum of the two about their own centres
+            let sum = robot.links[calf].inertial.inertia + robot.links[foot].inertial.inertia;
+            assert!((b.inertial[calf].inertia - sum)
+                .symmetric_eigenvalues()
+                .iter()
+                .all(|e| *e > -1e-12));
+        }
+    }
 }

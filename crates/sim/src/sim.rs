@@ -13,7 +13,7 @@ use crate::attitude;
 use crate::config::{SelfCollision, SimConfig};
 use crate::error::{Result, SimError};
 use crate::frame::{Frame, SelfContact};
-use crate::robot::{Robot, NUM_JOINTS};
+use crate::robot::{Inertial, Robot, NUM_JOINTS};
 
 /// Initial state of an episode.
 #[derive(Clone, Debug, PartialEq)]
@@ -118,14 +118,23 @@ pub struct Sim {
     ccd: CCDSolver,
     /// Any joint of the multibody, to reach it.
     mb_handle: MultibodyJointHandle,
-    /// Multibody link id of each robot link (robot.links order).
+    /// Multibody link id of each robot link's body (robot.links order).
     link_ids: Vec<usize>,
+    /// The link whose body each link belongs to (itself unless merged: the feet).
+    body_of: Vec<usize>,
+    /// A merged link's pose in its body's frame.
+    in_body: Vec<Option<(Vector3<f64>, UnitQuaternion<f64>)>>,
+    /// Mass, centre of mass and inertia of each body in its frame (indexed by its link).
+    body_inertial: Vec<Inertial>,
+    /// The generalized velocities that can move each link: the root's and its leg's
+    /// joints (every other column of its Jacobian is zero).
+    chains: Vec<Vec<usize>>,
     /// Generalized-coordinate index of each actuated joint.
     joint_dof: [usize; NUM_JOINTS],
     /// Multibody link id of each actuated joint's child link.
     joint_link: [usize; NUM_JOINTS],
-    /// Robot link index of each collider.
-    collider_link: HashMap<ColliderHandle, usize>,
+    /// Of each collider: the link it is reported as, and the link of its body.
+    collider_link: HashMap<ColliderHandle, (usize, usize)>,
     /// Number of generalized velocities of the root (6 free, 3 planar).
     root_dofs: usize,
     total_mass: f64,
@@ -218,7 +227,9 @@ impl Sim {
                 .collider_blueprint
                 .solver_groups(InteractionGroups::none());
         }
-        let urdf_robot = UrdfRobot::from_robot(&robot.urdf, options, Path::new("."));
+        // fixed links (the feet) merged into their bodies: one multibody link per moving body
+        let merged = robot.bodies();
+        let urdf_robot = UrdfRobot::from_robot(&merged.urdf, options, Path::new("."));
         // rapier's link order may differ from ours: map by URDF link index.
         let urdf_link_of: Vec<usize> = urdf_robot.links.iter().map(|l| l.urdf_link_index).collect();
         let mut bodies = RigidBodySet::new();
@@ -239,13 +250,25 @@ impl Sim {
         let mut body_of_link = vec![RigidBodyHandle::invalid(); robot.links.len()];
         let mut collider_link = HashMap::new();
         for (k, lh) in handles.links.iter().enumerate() {
-            let name = robot.urdf.links[urdf_link_of[k]].name.as_str();
+            let name = merged.urdf.links[urdf_link_of[k]].name.as_str();
             let li = *name_to_robot_link
                 .get(name)
                 .ok_or_else(|| SimError::UrdfShape(format!("link {name} was not loaded")))?;
             body_of_link[li] = lh.body;
-            for c in &lh.colliders {
-                collider_link.insert(c.handle, li);
+            let owners = &merged.collision_owner[li];
+            for (ci, c) in lh.colliders.iter().enumerate() {
+                // one collider per collision shape, in order; a link is reported by name
+                let owner = if lh.colliders.len() == owners.len() {
+                    owners[ci]
+                } else {
+                    li
+                };
+                collider_link.insert(c.handle, (owner, li));
+            }
+        }
+        for (li, b) in merged.body_of.iter().enumerate() {
+            if *b != li {
+                body_of_link[li] = body_of_link[*b];
             }
         }
         // Links of one leg cannot reach each other past the joint limits (and neighbours
@@ -261,7 +284,7 @@ impl Sim {
                 None
             })
             .collect();
-        for (handle, li) in &collider_link {
+        for (handle, (li, _)) in &collider_link {
             let groups = match branch[*li] {
                 None => InteractionGroups::all(),
                 Some(b) => {
@@ -386,6 +409,24 @@ impl Sim {
             mb.forward_kinematics(&bodies, false);
             mb.update_rigid_bodies(&mut bodies, true);
         }
+        // the generalized velocities that move each link: the root's and its leg's joints
+        let mut chains: Vec<Vec<usize>> = Vec::with_capacity(robot.links.len());
+        for link in &robot.links {
+            let mut chain = match link.parent {
+                Some(p) => chains[p].clone(),
+                None => (0..root_dofs).collect(),
+            };
+            if let Some(k) = link.parent_joint.as_ref().and_then(|j| j.actuated) {
+                chain.push(joint_dof[k]);
+            }
+            chains.push(chain);
+        }
+        let in_body = merged
+            .in_body
+            .iter()
+            .zip(merged.body_of.iter().enumerate())
+            .map(|(pose, (li, b))| (*b != li).then_some((pose.translation, pose.rotation)))
+            .collect();
         let params = IntegrationParameters {
             dt: cfg.physics_dt() as f32,
             num_solver_iterations: cfg.solver_iterations,
@@ -418,6 +459,10 @@ impl Sim {
             ccd: CCDSolver::new(),
             mb_handle,
             link_ids,
+            body_of: merged.body_of,
+            in_body,
+            body_inertial: merged.inertial,
+            chains,
             joint_dof,
             joint_link,
             collider_link,
@@ -511,6 +556,15 @@ impl Sim {
 
     /// World pose of robot link `i` (robot.links order): translation and rotation.
     pub fn link_pose(&self, i: usize) -> (Vector3<f64>, UnitQuaternion<f64>) {
+        let (o, r) = self.body_pose(i);
+        match &self.in_body[i] {
+            None => (o, r),
+            Some((t, q)) => (o + r * t, r * q),
+        }
+    }
+
+    /// The pose of link `i`'s body (its own unless it is merged).
+    fn body_pose(&self, i: usize) -> (Vector3<f64>, UnitQuaternion<f64>) {
         let p = self
             .mb()
             .link(self.link_ids[i])
@@ -550,25 +604,32 @@ impl Sim {
         &self.contacts
     }
 
+    /// Mass, centre of mass, inertia and velocity of every link (a merged link moves
+    /// with its body: rapier's Jacobian gives the velocity of the body's centre of mass).
     fn link_states(&self) -> Vec<LinkState> {
         let mb = self.mb();
         let u = mb.generalized_velocity();
-        self.robot
-            .links
-            .iter()
-            .zip(&self.link_ids)
-            .map(|(link, &id)| {
-                let pose = mb.link(id).expect("link").local_to_world();
-                let rot = nquat(pose.rotation);
+        (0..self.robot.links.len())
+            .map(|i| {
+                let (origin, rot) = self.link_pose(i);
                 let r = rot.to_rotation_matrix();
-                let inertial = &link.inertial;
-                let vel = mb.body_jacobian(id) * u;
+                let inertial = &self.robot.links[i].inertial;
+                let com = origin + rot * inertial.com;
+                let vel = mb.body_jacobian(self.link_ids[i]) * u;
+                let mut v = Vector3::new(vel[0] as f64, vel[1] as f64, vel[2] as f64);
+                let w = Vector3::new(vel[3] as f64, vel[4] as f64, vel[5] as f64);
+                let b = self.body_of[i];
+                if b != i || self.body_inertial[b].com != inertial.com {
+                    let (bo, br) = self.body_pose(i);
+                    let body_com = bo + br * self.body_inertial[b].com;
+                    v += w.cross(&(com - body_com));
+                }
                 LinkState {
                     mass: inertial.mass,
-                    com: nvec(pose.translation) + rot * inertial.com,
+                    com,
                     inertia: r.matrix() * inertial.inertia * r.matrix().transpose(),
-                    v: Vector3::new(vel[0] as f64, vel[1] as f64, vel[2] as f64),
-                    w: Vector3::new(vel[3] as f64, vel[4] as f64, vel[5] as f64),
+                    v,
+                    w,
                 }
             })
             .collect()
@@ -618,21 +679,25 @@ impl Sim {
         let n = mb.ndofs();
         let mut parts = Vec::with_capacity(self.link_ids.len());
         let mut com = Vector3::zeros();
-        for (link, &id) in self.robot.links.iter().zip(&self.link_ids) {
-            let pose = mb.link(id).expect("link").local_to_world();
-            let rot = nquat(pose.rotation);
+        for b in (0..self.body_of.len()).filter(|&b| self.body_of[b] == b) {
+            let (origin, rot) = self.body_pose(b);
             let r = rot.to_rotation_matrix();
-            let i = &link.inertial;
-            let c = nvec(pose.translation) + rot * i.com;
+            let i = &self.body_inertial[b];
+            let c = origin + rot * i.com;
             com += c * i.mass;
-            parts.push((i.mass, c, r.matrix() * i.inertia * r.matrix().transpose()));
+            parts.push((
+                b,
+                i.mass,
+                c,
+                r.matrix() * i.inertia * r.matrix().transpose(),
+            ));
         }
         com /= self.total_mass;
         let mut a = nalgebra::DMatrix::<f64>::zeros(6, n);
-        for ((m, c, inertia), &id) in parts.iter().zip(&self.link_ids) {
-            let j = mb.body_jacobian(id);
+        for (b, m, c, inertia) in &parts {
+            let j = mb.body_jacobian(self.link_ids[*b]);
             let r = c - com;
-            for d in 0..n {
+            for &d in &self.chains[*b] {
                 let v = Vector3::new(j[(0, d)] as f64, j[(1, d)] as f64, j[(2, d)] as f64) * *m;
                 let w = Vector3::new(j[(3, d)] as f64, j[(4, d)] as f64, j[(5, d)] as f64);
                 let ang = inertia * w + r.cross(&v);
@@ -787,12 +852,16 @@ impl Sim {
             Some((p, l)) => self.set_root_velocity_for(&kin, &p, &l),
             None => {
                 let (p, l) = (self.p_target, self.l_target);
+                // the root's velocity is solved once, where the root ends up
+                let kin = match start {
+                    Some(start) => {
+                        self.correct_root_pose(&kin, start, p_start);
+                        self.kinematics()
+                    }
+                    None => kin,
+                };
                 self.set_root_velocity_for(&kin, &p, &l);
-                if let Some(start) = start {
-                    self.correct_root_pose(&kin, start, p_start);
-                    // the moved pose holds the same velocities; restore momentum once more
-                    let kin = self.kinematics();
-                    self.set_root_velocity_for(&kin, &p, &l);
+                if start.is_some() {
                     self.start = Some(self.snapshot_with(kin.a));
                 }
             }
@@ -1006,7 +1075,7 @@ impl Sim {
     /// apart) carried with its two links to their current poses.
     fn contact_points(&self) -> Vec<ContactPoint> {
         let pose_of = |h: ColliderHandle, li: usize| -> (Vector3<f64>, UnitQuaternion<f64>) {
-            let (o, r) = self.link_pose(li);
+            let (o, r) = self.body_pose(li);
             match self.colliders.get(h).and_then(|c| c.position_wrt_parent()) {
                 Some(rel) => (o + r * nvec(rel.translation), r * nquat(rel.rotation)),
                 None => (o, r),
@@ -1014,14 +1083,14 @@ impl Sim {
         };
         let mut out = Vec::new();
         for pair in self.narrow_phase.contact_pairs() {
-            let (Some(&a), Some(&b)) = (
+            let (Some(&(a, body_a)), Some(&(b, body_b))) = (
                 self.collider_link.get(&pair.collider1),
                 self.collider_link.get(&pair.collider2),
             ) else {
                 continue;
             };
-            let (o1, r1) = pose_of(pair.collider1, a);
-            let (o2, r2) = pose_of(pair.collider2, b);
+            let (o1, r1) = pose_of(pair.collider1, body_a);
+            let (o2, r2) = pose_of(pair.collider2, body_b);
             for m in pair.manifolds() {
                 let n = r1 * nvec(m.local_n1);
                 for pt in &m.points {
@@ -1089,11 +1158,12 @@ impl Sim {
                          n: &Vector3<f64>,
                          out: &mut nalgebra::DVector<f64>,
                          sign: f64| {
-            let (origin, rotation) = self.link_pose(li);
-            let com = origin + rotation * self.robot.links[li].inertial.com;
+            let b = self.body_of[li];
+            let (origin, rotation) = self.body_pose(b);
+            let com = origin + rotation * self.body_inertial[b].com;
             let rn = (p - com).cross(n);
-            let j = mb.body_jacobian(self.link_ids[li]);
-            for d in 0..ndofs {
+            let j = mb.body_jacobian(self.link_ids[b]);
+            for &d in &self.chains[b] {
                 let v = n.x * j[(0, d)] as f64 + n.y * j[(1, d)] as f64 + n.z * j[(2, d)] as f64;
                 let w = rn.x * j[(3, d)] as f64 + rn.y * j[(4, d)] as f64 + rn.z * j[(5, d)] as f64;
                 out[d] += sign * (v + w);
