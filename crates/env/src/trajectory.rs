@@ -7,8 +7,8 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 use astrodog_sim::{
-    Frame, Result, Robot, Scenario, SelfContact, Sim, SimError, TrajectoryHeader, JOINT_NAMES,
-    NUM_JOINTS, TRAJECTORY_FORMAT,
+    Frame, GroundContact, Result, Robot, Scenario, SelfContact, Sim, SimError, TrajectoryHeader,
+    JOINT_NAMES, NUM_JOINTS, TRAJECTORY_FORMAT,
 };
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use serde::Deserialize;
@@ -137,6 +137,10 @@ struct RawFrame {
     angular_momentum: [f64; 3],
     #[serde(default)]
     angular_momentum_scale: f64,
+    #[serde(default)]
+    ground_contacts: Option<Vec<String>>,
+    #[serde(default)]
+    ground_force_n: Option<f64>,
 }
 
 impl TrajectoryFile {
@@ -229,6 +233,25 @@ impl TrajectoryFile {
                     depth_m: f.self_collision_depth_m.get(k).copied().unwrap_or(0.0),
                 });
             }
+            let ground = match (&f.ground_contacts, f.ground_force_n) {
+                (None, None) => None,
+                (names, force) => {
+                    let mut links = Vec::new();
+                    for name in names.iter().flatten() {
+                        let Some(i) = robot.link_index(name) else {
+                            return Err(at(&format!(
+                                "ground_contacts names {name:?}, not a link of the robot"
+                            )));
+                        };
+                        links.push(i);
+                    }
+                    links.sort_unstable();
+                    Some(GroundContact {
+                        links,
+                        force_n: force.unwrap_or(0.0),
+                    })
+                }
+            };
             let euler = astrodog_sim::attitude::to_euler(&att).map(f64::to_degrees);
             frames.push(Frame {
                 t: f.t,
@@ -246,6 +269,7 @@ impl TrajectoryFile {
                 linear_momentum: f.linear_momentum,
                 angular_momentum: f.angular_momentum,
                 angular_momentum_scale: f.angular_momentum_scale,
+                ground,
             });
             rewards.push(f.reward);
         }

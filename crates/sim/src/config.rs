@@ -3,6 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, SimError};
+use crate::ground::Ground;
 
 /// Named solver presets.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -78,6 +79,9 @@ pub struct SimConfig {
     pub kd: f64,
     /// The drive's torque limit is the URDF's effort times this.
     pub torque_limit_scale: f64,
+    /// The ground, if any (free flight without one).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ground: Option<Ground>,
 }
 
 impl Default for SimConfig {
@@ -94,6 +98,7 @@ impl Default for SimConfig {
             kp: 10.0,
             kd: 1.0,
             torque_limit_scale: 1.0,
+            ground: None,
         }
     }
 }
@@ -126,6 +131,12 @@ impl SimConfig {
         }
         if !(self.torque_limit_scale.is_finite() && self.torque_limit_scale > 0.0) {
             return bad("torque_limit_scale must be finite and positive");
+        }
+        if let Some(g) = &self.ground {
+            g.validate().map_err(SimError::Config)?;
+            if self.planar {
+                return bad("the planar platform has no ground");
+            }
         }
         Ok(())
     }

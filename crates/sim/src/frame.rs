@@ -16,6 +16,15 @@ pub struct SelfContact {
     pub depth_m: f64,
 }
 
+/// The robot on the ground during one control step (scenarios with a `[ground]`).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct GroundContact {
+    /// Links touching the ground (robot link indices, ascending).
+    pub links: Vec<usize>,
+    /// Total normal force of the ground on the robot (N), averaged over the step.
+    pub force_n: f64,
+}
+
 /// The state after one control step.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Frame {
@@ -49,6 +58,8 @@ pub struct Frame {
     pub angular_momentum: [f64; 3],
     /// Natural scale of the angular momentum (see [`crate::Momentum`]).
     pub angular_momentum_scale: f64,
+    /// Contact with the ground in this control step; `None` without a ground.
+    pub ground: Option<GroundContact>,
 }
 
 /// A frame as the trajectory file writes it.
@@ -71,6 +82,10 @@ pub struct FrameRecord<'a> {
     linear_momentum: [f64; 3],
     angular_momentum: [f64; 3],
     angular_momentum_scale: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    ground_contacts: Option<Vec<&'a str>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    ground_force_n: Option<f64>,
 }
 
 impl Frame {
@@ -107,6 +122,13 @@ impl Frame {
             linear_momentum: self.linear_momentum,
             angular_momentum: self.angular_momentum,
             angular_momentum_scale: self.angular_momentum_scale,
+            ground_contacts: self.ground.as_ref().map(|g| {
+                g.links
+                    .iter()
+                    .map(|&l| robot.links[l].name.as_str())
+                    .collect()
+            }),
+            ground_force_n: self.ground.as_ref().map(|g| g.force_n),
         }
     }
 }

@@ -14,6 +14,7 @@ pub mod attitude;
 mod config;
 mod error;
 mod frame;
+mod ground;
 mod perturb;
 pub mod reference;
 mod robot;
@@ -23,7 +24,10 @@ mod sim;
 
 pub use config::{Fidelity, SelfCollision, SimConfig};
 pub use error::{escape_control, one_line, Result, SimError};
-pub use frame::{Frame, FrameRecord, SelfContact, TrajectoryHeader, TRAJECTORY_FORMAT};
+pub use frame::{
+    Frame, FrameRecord, GroundContact, SelfContact, TrajectoryHeader, TRAJECTORY_FORMAT,
+};
+pub use ground::Ground;
 pub use perturb::Perturbation;
 pub use robot::{
     Geometry, Inertial, JointLimits, Link, LinkJoint, Pose, Robot, Shape, JOINT_NAMES, NUM_JOINTS,

@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::{Fidelity, SimConfig};
 use crate::error::{one_line, Result, SimError};
+use crate::ground::Ground;
 use crate::perturb::Perturbation;
 use crate::robot::{Robot, JOINT_NAMES, NUM_JOINTS};
 
@@ -42,6 +43,9 @@ pub struct Scenario {
     /// Perturbations of sensing, actuation and the model (none by default).
     #[serde(default, skip_serializing_if = "Perturbation::is_nominal")]
     pub perturb: Perturbation,
+    /// The ground (none by default: free flight).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ground: Option<Ground>,
 }
 
 fn default_control_hz() -> f64 {
@@ -177,6 +181,12 @@ impl Scenario {
             }
         }
         self.perturb.validate(self.control_hz)?;
+        if let Some(g) = &self.ground {
+            g.validate()?;
+            if self.planar {
+                return Err("a planar scenario has no ground".into());
+            }
+        }
         if self.planar {
             let a = &self.initial.attitude_deg;
             let t = &self.target.attitude_deg;
@@ -227,6 +237,7 @@ impl Scenario {
             kp: nominal.kp * self.perturb.kp_scale,
             kd: nominal.kd * self.perturb.kd_scale,
             torque_limit_scale: self.perturb.torque_limit_scale,
+            ground: self.ground.clone(),
             ..nominal
         }
         .with_fidelity(fidelity.or(self.fidelity).unwrap_or_default())

@@ -12,7 +12,7 @@ use rapier3d_urdf::{UrdfLoaderOptions, UrdfMultibodyOptions, UrdfRobot};
 use crate::attitude;
 use crate::config::{SelfCollision, SimConfig};
 use crate::error::{Result, SimError};
-use crate::frame::{Frame, SelfContact};
+use crate::frame::{Frame, GroundContact, SelfContact};
 use crate::robot::{Inertial, Robot, NUM_JOINTS};
 
 /// Initial state of an episode.
@@ -100,7 +100,12 @@ struct LinkState {
     w: Vector3<f64>,
 }
 
-/// The robot in flight.
+/// Solver group of the links with the ground (they never solve with each other).
+const LINK_SOLVER: Group = Group::GROUP_1;
+/// Collision and solver group of the ground.
+const GROUND: Group = Group::GROUP_32;
+
+/// The robot in flight (or, with a ground, on it).
 pub struct Sim {
     robot: Robot,
     cfg: SimConfig,
@@ -135,6 +140,12 @@ pub struct Sim {
     joint_link: [usize; NUM_JOINTS],
     /// Of each collider: the link it is reported as, and the link of its body.
     collider_link: HashMap<ColliderHandle, (usize, usize)>,
+    /// The ground's collider, if there is a ground.
+    ground_collider: Option<ColliderHandle>,
+    /// Links that touched the ground in this control step (ascending).
+    ground_links: Vec<usize>,
+    /// Normal impulse of the ground on the robot in this control step (N s).
+    ground_impulse: f64,
     /// Number of generalized velocities of the root (6 free, 3 planar).
     root_dofs: usize,
     total_mass: f64,
@@ -201,8 +212,11 @@ impl Sim {
         }
         let att = attitude::from_euler(init.attitude_rpy);
         let q = att.quaternion();
+        let ground = cfg.ground.clone();
         let mut options = UrdfLoaderOptions {
-            create_colliders_from_collision_shapes: cfg.self_collision != SelfCollision::Off,
+            // the links need their shapes for each other or for the ground
+            create_colliders_from_collision_shapes: cfg.self_collision != SelfCollision::Off
+                || ground.is_some(),
             enable_joint_collisions: false,
             shift: RPose::from_parts(
                 RVec::new(
@@ -222,10 +236,14 @@ impl Sim {
             cfg.self_collision,
             SelfCollision::Detect | SelfCollision::Resolve
         ) {
-            // rapier detects; it applies no contact force (Resolve applies its own)
-            options.collider_blueprint = options
-                .collider_blueprint
-                .solver_groups(InteractionGroups::none());
+            // rapier detects; it applies no contact force between links (Resolve applies
+            // its own), only between a link and the ground
+            let solver = if ground.is_some() {
+                InteractionGroups::new(LINK_SOLVER, GROUND, InteractionTestMode::And)
+            } else {
+                InteractionGroups::none()
+            };
+            options.collider_blueprint = options.collider_blueprint.solver_groups(solver);
         }
         // fixed links (the feet) merged into their bodies: one multibody link per moving body
         let merged = robot.bodies();
@@ -286,9 +304,14 @@ impl Sim {
             .collect();
         for (handle, (li, _)) in &collider_link {
             let groups = match branch[*li] {
+                _ if cfg.self_collision == SelfCollision::Off => {
+                    // shapes for the ground only
+                    InteractionGroups::new(Group::GROUP_1, GROUND, InteractionTestMode::And)
+                }
                 None => InteractionGroups::all(),
                 Some(b) => {
-                    let own = Group::from_bits_truncate(1 << (1 + b % 31));
+                    // bits 2..=31 for the legs; the ground's is the 32nd
+                    let own = Group::from_bits_truncate(1 << (1 + b % 30));
                     InteractionGroups::new(own, Group::ALL ^ own, InteractionTestMode::And)
                 }
             };
@@ -309,6 +332,31 @@ impl Sim {
             .iter()
             .find_map(|j| j.joint)
             .ok_or_else(|| SimError::UrdfShape("the robot has no joints".into()))?;
+        let ground_collider = ground.as_ref().map(|g| {
+            let body = bodies.insert(RigidBodyBuilder::fixed());
+            let n = g.unit_normal();
+            let p = g.point();
+            let collider = ColliderBuilder::new(SharedShape::halfspace(RVec::new(
+                n.x as f32, n.y as f32, n.z as f32,
+            )))
+            .translation(RVec::new(p.x as f32, p.y as f32, p.z as f32))
+            .friction(g.friction as f32)
+            .friction_combine_rule(CoefficientCombineRule::Max)
+            .restitution(g.restitution as f32)
+            .restitution_combine_rule(CoefficientCombineRule::Max)
+            .collision_groups(InteractionGroups::new(
+                GROUND,
+                Group::ALL,
+                InteractionTestMode::And,
+            ))
+            .solver_groups(InteractionGroups::new(
+                GROUND,
+                Group::ALL,
+                InteractionTestMode::And,
+            ))
+            .build();
+            colliders.insert_with_parent(collider, body, &mut bodies)
+        });
         let root_body = body_of_link[0];
         let mut root_dofs = 6;
         if cfg.planar {
@@ -466,6 +514,9 @@ impl Sim {
             joint_dof,
             joint_link,
             collider_link,
+            ground_collider,
+            ground_links: Vec::new(),
+            ground_impulse: 0.0,
             root_dofs,
             total_mass,
             p_target: Vector3::zeros(),
@@ -791,6 +842,8 @@ impl Sim {
     pub fn step(&mut self, targets: &[f64; NUM_JOINTS]) -> Result<()> {
         self.set_targets(targets)?;
         self.contacts.clear();
+        self.ground_links.clear();
+        self.ground_impulse = 0.0;
         let dt = self.cfg.physics_dt();
         let g = Vector3::from(self.cfg.gravity);
         for _ in 0..self.cfg.physics_steps {
@@ -838,10 +891,12 @@ impl Sim {
             self.contact_points()
         };
         self.note_contacts(&points);
+        // On the ground, external impulses change the momentum: no projection then
+        let grounded = self.note_ground_contacts();
+        let project = self.cfg.momentum_projection && !grounded;
         // Limits, contact impulses and the speed clamp are internal: whatever their
         // numerics, they must leave the total momentum as rapier's step left it.
-        let before =
-            (!self.cfg.momentum_projection).then(|| self.momentum_with(&self.kinematics()));
+        let before = (!project).then(|| self.momentum_with(&self.kinematics()));
         self.enforce_joint_limits();
         if self.cfg.self_collision == SelfCollision::Resolve && !points.is_empty() {
             self.resolve_contacts(&points);
@@ -849,7 +904,16 @@ impl Sim {
         self.clamp_joint_speeds();
         let kin = self.kinematics();
         match before {
-            Some((p, l)) => self.set_root_velocity_for(&kin, &p, &l),
+            Some((p, l)) => {
+                self.set_root_velocity_for(&kin, &p, &l);
+                if grounded && self.cfg.momentum_projection {
+                    // the flight after this contact keeps the momentum it leaves with
+                    self.p_target = p;
+                    self.l_target = l;
+                    self.c_target = kin.com;
+                    self.start = None;
+                }
+            }
             None => {
                 let (p, l) = (self.p_target, self.l_target);
                 // the root's velocity is solved once, where the root ends up
@@ -1109,6 +1173,40 @@ impl Sim {
         out
     }
 
+    /// Adds the links touching the ground (a contact point at or below zero distance,
+    /// or one that pushed) and the ground's normal impulse in this physics step to the
+    /// control step's report; whether the ground acted on the robot.
+    fn note_ground_contacts(&mut self) -> bool {
+        let Some(gh) = self.ground_collider else {
+            return false;
+        };
+        let mut acted = false;
+        for pair in self.narrow_phase.contact_pairs_with(gh) {
+            let other = if pair.collider1 == gh {
+                pair.collider2
+            } else {
+                pair.collider1
+            };
+            let Some(&(link, _)) = self.collider_link.get(&other) else {
+                continue;
+            };
+            let impulse = pair.total_impulse_magnitude() as f64;
+            let touching = impulse > 0.0
+                || pair
+                    .manifolds()
+                    .iter()
+                    .any(|m| m.points.iter().any(|p| p.dist <= 0.0));
+            self.ground_impulse += impulse;
+            acted |= impulse > 0.0;
+            if touching {
+                if let Err(k) = self.ground_links.binary_search(&link) {
+                    self.ground_links.insert(k, link);
+                }
+            }
+        }
+        acted
+    }
+
     /// Adds the pairs in real contact (negative gap) to this control step's report.
     fn note_contacts(&mut self, points: &[ContactPoint]) {
         for &ContactPoint { a, b, gap, .. } in points {
@@ -1280,6 +1378,10 @@ impl Sim {
             linear_momentum: m.linear.into(),
             angular_momentum: m.angular.into(),
             angular_momentum_scale: m.angular_scale,
+            ground: self.ground_collider.map(|_| GroundContact {
+                links: self.ground_links.clone(),
+                force_n: self.ground_impulse * self.cfg.control_hz,
+            }),
         }
     }
 }

@@ -1,0 +1,277 @@
+//! The ground (`[ground]` in a scenario): a robot standing on it stays at rest, a landing
+//! changes the momentum by the ground's impulse plus gravity, and the flight between
+//! contacts keeps the momentum it leaves with. Checked against statics, the impulse
+//! balance and conservation, not against rapier.
+
+mod common;
+
+use astrodog_sim::{Frame, Robot, Scenario, Shape, Sim};
+use common::robot;
+use nalgebra::Vector3;
+
+/// Height of the trunk's origin above the feet's lowest points, level, in the nominal pose.
+fn standing_height(robot: &Robot) -> f64 {
+    let poses = robot.forward_kinematics(&robot.nominal_pose());
+    let mut lowest = f64::INFINITY;
+    for (link, pose) in robot.links.iter().zip(&poses) {
+        for g in &link.collision {
+            if let Shape::Sphere { radius } = g.shape {
+                lowest = lowest.min(pose.mul(&g.origin).translation.z - radius);
+            }
+        }
+    }
+    -lowest
+}
+
+fn scenario(robot: &Robot, duration_s: f64, above_m: f64, initial: &str, ground: &str) -> Scenario {
+    let z = standing_height(robot) + above_m;
+    Scenario::from_toml(
+        &format!(
+            "name = \"ground\"\nduration_s = {duration_s}\ngravity_mps2 = [0.0, 0.0, -0.05]\n\
+             [initial]\nbase_pos_m = [0.0, 0.0, {z}]\n{initial}\n[ground]\n{ground}\n"
+        ),
+        "ground test",
+    )
+    .expect("scenario")
+}
+
+/// Runs a scenario holding the initial joint angles; every frame (t = 0 first).
+fn run(robot: &Robot, sc: &Scenario) -> Vec<Frame> {
+    let init = sc.initial_state(robot).expect("initial state");
+    let mut sim = Sim::new(robot.clone(), sc.sim_config(None), &init).expect("sim builds");
+    let mut frames = vec![sim.frame()];
+    for _ in 0..sc.num_steps() {
+        sim.step(&init.joints).expect("step");
+        frames.push(sim.frame());
+    }
+    frames
+}
+
+fn feet(robot: &Robot) -> Vec<usize> {
+    let mut f: Vec<usize> = ["FL_foot", "FR_foot", "RL_foot", "RR_foot"]
+        .iter()
+        .map(|n| robot.link_index(n).unwrap())
+        .collect();
+    f.sort_unstable();
+    f
+}
+
+#[test]
+fn a_robot_standing_on_the_ground_stays_at_rest_for_a_minute() {
+    let robot = robot();
+    let sc = scenario(&robot, 61.0, 0.0, "", "friction = 0.8");
+    let frames = run(&robot, &sc);
+    let dt = 1.0 / sc.control_hz;
+    // the first second loads the legs with the weight (they start unloaded); then a minute
+    let fastest = frames[240..]
+        .windows(2)
+        .map(|w| (Vector3::from(w[1].base_pos) - Vector3::from(w[0].base_pos)).norm() / dt)
+        .fold(0.0, f64::max);
+    assert!(fastest < 1e-3, "the trunk moved at up to {fastest} m/s");
+    let last = frames.last().unwrap();
+    let ground = last
+        .ground
+        .as_ref()
+        .expect("a scenario with a ground reports it");
+    assert_eq!(ground.links, feet(&robot), "standing on its four feet");
+    // statics: the ground carries the robot's weight
+    let weight = robot.total_mass() * 0.05;
+    assert!(
+        (ground.force_n - weight).abs() < 0.05 * weight,
+        "normal force {} N for a weight of {weight} N",
+        ground.force_n
+    );
+}
+
+#[test]
+fn a_landing_changes_the_momentum_by_the_ground_impulse_plus_gravity() {
+    let robot = robot();
+    // frictionless: the ground's impulse is its normal impulse, straight up
+    let sc = scenario(
+        &robot,
+        4.0,
+        0.05,
+        "base_velocity_mps = [0.0, 0.0, -0.2]",
+        "friction = 0.0",
+    );
+    let frames = run(&robot, &sc);
+    let dt = 1.0 / sc.control_hz;
+    let m = robot.total_mass();
+    let impulse: f64 = frames[1..]
+        .iter()
+        .map(|f| f.ground.as_ref().unwrap().force_n * dt)
+        .sum();
+    let first = frames
+        .iter()
+        .position(|f| !f.ground.as_ref().unwrap().links.is_empty())
+        .expect("the robot lands");
+    assert!(first > 10, "in flight before the landing");
+    assert!(
+        impulse > 0.5 * 0.2 * m,
+        "the landing stops the fall: {impulse} N s"
+    );
+    let (p0, p1) = (
+        frames[0].linear_momentum,
+        frames.last().unwrap().linear_momentum,
+    );
+    let t = frames.last().unwrap().t - frames[0].t;
+    let expected = impulse - m * 0.05 * t;
+    let change = p1[2] - p0[2];
+    assert!(
+        (change - expected).abs() < 0.01 * impulse,
+        "momentum changed by {change} N s, ground impulse plus gravity {expected}"
+    );
+    // (what is left sideways is rapier's own multibody step, which is not projected
+    // while the ground acts)
+    assert!(
+        p1[0].hypot(p1[1]) < 0.01 * impulse,
+        "a frictionless level ground pushes straight up: {p1:?}"
+    );
+    // before the landing, free flight: momentum changes by gravity alone
+    for w in frames[..first].windows(2) {
+        let dp = w[1].linear_momentum[2] - w[0].linear_momentum[2];
+        assert!((dp + m * 0.05 * dt).abs() < 1e-6, "{dp}");
+    }
+}
+
+#[test]
+fn the_flight_after_a_bounce_keeps_the_momentum_it_leaves_with() {
+    let robot = robot();
+    let sc = scenario(
+        &robot,
+        6.0,
+        0.02,
+        "base_velocity_mps = [0.05, 0.0, -0.3]\nbody_rate_dps = [3.0, -4.0, 2.0]",
+        "friction = 0.5\nrestitution = 1.0",
+    );
+    let frames = run(&robot, &sc);
+    let touching: Vec<bool> = frames
+        .iter()
+        .map(|f| {
+            !f.ground.as_ref().unwrap().links.is_empty() || f.ground.as_ref().unwrap().force_n > 0.0
+        })
+        .collect();
+    let first = touching.iter().position(|t| *t).expect("lands");
+    let left = first
+        + touching[first..]
+            .iter()
+            .position(|t| !*t)
+            .expect("bounces off");
+    let back = touching[left..]
+        .iter()
+        .position(|t| *t)
+        .map_or(frames.len(), |k| left + k);
+    assert!(
+        back - left > 24,
+        "a flight of {} steps after the bounce",
+        back - left
+    );
+    let l0 = Vector3::from(frames[left].angular_momentum);
+    let scale = frames[left].angular_momentum_scale.max(1e-9);
+    for f in &frames[left..back] {
+        let drift = (Vector3::from(f.angular_momentum) - l0).norm() / scale;
+        assert!(
+            drift < 1e-5,
+            "angular momentum drifted by {drift} at t {}",
+            f.t
+        );
+    }
+    // and the landing changed it: the ground's impulses act off the centre of mass
+    let before = Vector3::from(frames[first - 1].angular_momentum);
+    assert!(
+        (l0 - before).norm() > 1e-4,
+        "the bounce changed the angular momentum"
+    );
+}
+
+fn tmp(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("astrodog-ground-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    dir.join(name)
+}
+
+fn astrodog(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_astrodog"))
+        .args(args)
+        .current_dir(common::repo(""))
+        .output()
+        .expect("binary runs")
+}
+
+#[test]
+fn a_trajectory_names_the_links_on_the_ground_and_bad_ground_is_refused() {
+    let robot = robot();
+    let z = standing_height(&robot) + 0.02;
+    let text = format!(
+        "name = \"landing\"\nduration_s = 2.0\n[initial]\nbase_pos_m = [0.0, 0.0, {z}]\n\
+         base_velocity_mps = [0.0, 0.0, -0.1]\n[ground]\nfriction = 0.8\n"
+    );
+    let sc = tmp("landing.toml");
+    std::fs::write(&sc, &text).unwrap();
+    let out = tmp("landing.json");
+    let run = astrodog(&[
+        "run",
+        "--scenario",
+        sc.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let frames = json["frames"].as_array().unwrap();
+    let on_ground: Vec<&str> = frames.last().unwrap()["ground_contacts"]
+        .as_array()
+        .expect("every frame of a grounded scenario lists its contacts")
+        .iter()
+        .map(|v| v.as_str().unwrap())
+        .collect();
+    assert!(
+        !on_ground.is_empty() && on_ground.iter().all(|n| n.ends_with("_foot")),
+        "landed on its feet: {on_ground:?}"
+    );
+    assert!(frames
+        .iter()
+        .all(|f| f["ground_force_n"].as_f64().unwrap() >= 0.0));
+    assert!(frames[0]["ground_contacts"].as_array().unwrap().is_empty());
+    // read back: the same contacts
+    let file = astrodog_env::TrajectoryFile::read(&out, &robot).expect("reads");
+    let last = file.frames.last().unwrap().ground.as_ref().unwrap();
+    let names: Vec<&str> = last
+        .links
+        .iter()
+        .map(|&l| robot.links[l].name.as_str())
+        .collect();
+    assert_eq!(names, on_ground);
+    // and a bad value is one line naming the field
+    std::fs::write(&sc, text.replace("friction = 0.8", "friction = -0.1")).unwrap();
+    let bad = astrodog(&[
+        "run",
+        "--scenario",
+        sc.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        !bad.status.success() && err.contains("ground.friction") && err.trim().lines().count() == 1,
+        "{err}"
+    );
+    // a scenario without a ground writes no ground fields
+    let free = tmp("free.json");
+    let run = astrodog(&[
+        "run",
+        "--scenario",
+        "tests/scenarios/pitch.toml",
+        "--out",
+        free.to_str().unwrap(),
+    ]);
+    assert!(run.status.success());
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&free).unwrap()).unwrap();
+    assert!(json["frames"][0].get("ground_contacts").is_none());
+}
