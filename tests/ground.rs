@@ -136,13 +136,14 @@ fn a_landing_changes_the_momentum_by_the_ground_impulse_plus_gravity() {
 
 #[test]
 fn the_flight_after_a_bounce_keeps_the_momentum_it_leaves_with() {
+    // the legs' drive is a spring: the robot bounces off its feet
     let robot = robot();
     let sc = scenario(
         &robot,
         6.0,
         0.02,
         "base_velocity_mps = [0.05, 0.0, -0.3]\nbody_rate_dps = [3.0, -4.0, 2.0]",
-        "friction = 0.5\nrestitution = 1.0",
+        "friction = 0.5",
     );
     let frames = run(&robot, &sc);
     let touching: Vec<bool> = frames
@@ -196,6 +197,16 @@ fn astrodog(args: &[&str]) -> std::process::Output {
         .current_dir(common::repo(""))
         .output()
         .expect("binary runs")
+}
+
+#[test]
+fn a_scenario_with_restitution_is_refused_until_rapier_applies_it() {
+    // with astrodog's solver settings rapier 0.36.1's restitution was measured not to act
+    // on the multibody's ground contacts
+    // (a foot landing at 0.2 m/s stopped alike for 0, 0.5 and 1): no knob that does nothing
+    let text = "name = \"g\"\nduration_s = 1.0\n[ground]\nrestitution = 0.5\n";
+    let err = Scenario::from_toml(text, "g").unwrap_err().to_string();
+    assert!(err.contains("restitution") && !err.contains('\n'), "{err}");
 }
 
 #[test]

@@ -21,9 +21,6 @@ pub struct Ground {
     /// Coulomb friction coefficient between a link and the ground.
     #[serde(default = "default_friction")]
     pub friction: f64,
-    /// Coefficient of restitution of an impact on the ground (0: no bounce).
-    #[serde(default)]
-    pub restitution: f64,
 }
 
 fn default_friction() -> f64 {
@@ -37,7 +34,6 @@ impl Default for Ground {
             normal: None,
             slope_deg: None,
             friction: default_friction(),
-            restitution: 0.0,
         }
     }
 }
@@ -77,12 +73,6 @@ impl Ground {
             return Err(format!(
                 "ground.friction = {} must be in [0, 10]",
                 self.friction
-            ));
-        }
-        if !(self.restitution.is_finite() && (0.0..=1.0).contains(&self.restitution)) {
-            return Err(format!(
-                "ground.restitution = {} must be in [0, 1]",
-                self.restitution
             ));
         }
         Ok(())
@@ -133,13 +123,6 @@ mod tests {
                     ..Ground::default()
                 },
                 "friction",
-            ),
-            (
-                Ground {
-                    restitution: 1.5,
-                    ..Ground::default()
-                },
-                "restitution",
             ),
             (
                 Ground {

@@ -342,8 +342,6 @@ impl Sim {
             .translation(RVec::new(p.x as f32, p.y as f32, p.z as f32))
             .friction(g.friction as f32)
             .friction_combine_rule(CoefficientCombineRule::Max)
-            .restitution(g.restitution as f32)
-            .restitution_combine_rule(CoefficientCombineRule::Max)
             .collision_groups(InteractionGroups::new(
                 GROUND,
                 Group::ALL,
