@@ -286,3 +286,65 @@ fn a_trajectory_names_the_links_on_the_ground_and_bad_ground_is_refused() {
         serde_json::from_str(&std::fs::read_to_string(&free).unwrap()).unwrap();
     assert!(json["frames"][0].get("ground_contacts").is_none());
 }
+
+/// The robot standing on a slope rising along +x by `slope_deg`, with friction `mu`:
+/// the trunk pitched with the plane, its feet on it. Returns the frames.
+fn on_slope(robot: &Robot, slope_deg: f64, mu: f64, seconds: f64) -> Vec<Frame> {
+    let s = slope_deg.to_radians();
+    let n = Vector3::new(-s.sin(), 0.0, s.cos());
+    let p = n * standing_height(robot);
+    let sc = Scenario::from_toml(
+        &format!(
+            "name = \"slope\"\nduration_s = {seconds}\ngravity_mps2 = [0.0, 0.0, -0.05]\n\
+             [initial]\nattitude_deg = [0.0, {}, 0.0]\nbase_pos_m = [{}, 0.0, {}]\n\
+             [ground]\nslope_deg = {slope_deg}\nfriction = {mu}\n",
+            -slope_deg, p.x, p.z
+        ),
+        "slope test",
+    )
+    .expect("scenario");
+    run(robot, &sc)
+}
+
+#[test]
+fn on_a_slope_the_feet_hold_when_friction_exceeds_its_tangent_and_slide_as_coulomb_says_below() {
+    let robot = robot();
+    let g = 0.05;
+    let slope = 10.0f64;
+    let s = slope.to_radians();
+    // along the slope, downhill
+    let down = Vector3::new(-s.cos(), 0.0, -s.sin());
+    let m = robot.total_mass();
+    // mu = 0.8 > tan 10 deg = 0.18: it stands
+    let frames = on_slope(&robot, slope, 0.8, 6.0);
+    let dt = 1.0 / 240.0;
+    let fastest = frames[240..]
+        .windows(2)
+        .map(|w| (Vector3::from(w[1].base_pos) - Vector3::from(w[0].base_pos)).norm() / dt)
+        .fold(0.0, f64::max);
+    assert!(
+        fastest < 1e-3,
+        "on a 10 deg slope with friction 0.8 the trunk moved at {fastest} m/s"
+    );
+    assert_eq!(
+        frames.last().unwrap().ground.as_ref().unwrap().links,
+        feet(&robot)
+    );
+    // below the tangent it slides with g (sin - mu cos) down the slope
+    for mu in [0.0, 0.05] {
+        let frames = on_slope(&robot, slope, mu, 6.0);
+        let v = |f: &Frame| Vector3::from(f.linear_momentum).dot(&down) / m;
+        let (a, b) = (&frames[240], frames.last().unwrap());
+        let measured = (v(b) - v(a)) / (b.t - a.t);
+        let coulomb = g * (s.sin() - mu * s.cos());
+        assert!(
+            (measured - coulomb).abs() < 0.01 * coulomb,
+            "friction {mu}: slides at {measured} m/s^2, Coulomb says {coulomb}"
+        );
+        assert_eq!(
+            b.ground.as_ref().unwrap().links,
+            feet(&robot),
+            "on its feet"
+        );
+    }
+}
