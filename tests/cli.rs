@@ -3,22 +3,12 @@
 mod common;
 
 use std::path::PathBuf;
-use std::process::{Command, Output};
+use std::process::Command;
 
-use common::repo;
-
-fn astrodog(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_astrodog"))
-        .args(args)
-        .current_dir(repo(""))
-        .output()
-        .expect("binary runs")
-}
+use common::{astrodog, repo};
 
 fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("astrodog-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
+    common::tmp_in("cli", name)
 }
 
 fn write(name: &str, text: &str) -> String {

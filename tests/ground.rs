@@ -6,7 +6,7 @@
 mod common;
 
 use astrodog_sim::{Frame, Robot, Scenario, Shape, Sim};
-use common::robot;
+use common::{astrodog, robot};
 use nalgebra::Vector3;
 
 /// Height of the trunk's origin above the feet's lowest points, level, in the nominal pose.
@@ -186,17 +186,7 @@ fn the_flight_after_a_bounce_keeps_the_momentum_it_leaves_with() {
 }
 
 fn tmp(name: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("astrodog-ground-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("temp dir");
-    dir.join(name)
-}
-
-fn astrodog(args: &[&str]) -> std::process::Output {
-    std::process::Command::new(env!("CARGO_BIN_EXE_astrodog"))
-        .args(args)
-        .current_dir(common::repo(""))
-        .output()
-        .expect("binary runs")
+    common::tmp_in("ground", name)
 }
 
 #[test]

@@ -4,28 +4,13 @@
 mod common;
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
 use astrodog_record::{layout, LoadedRecording};
-use common::repo;
-
-fn astrodog(args: &[&str]) -> Output {
-    astrodog_env(args, &[])
-}
-
-fn astrodog_env(args: &[&str], env: &[(&str, &str)]) -> Output {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_astrodog"));
-    cmd.args(args).current_dir(repo(""));
-    for (k, v) in env {
-        cmd.env(k, v);
-    }
-    cmd.output().expect("binary runs")
-}
+use common::{astrodog, astrodog_env, repo};
 
 fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("astrodog-record-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("temp dir");
-    dir.join(name)
+    common::tmp_in("record-cli", name)
 }
 
 /// The repository's cat-righting scenario, cut to `seconds` (a copy in a temp dir).

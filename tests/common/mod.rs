@@ -10,6 +10,28 @@ pub fn repo(p: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(p)
 }
 
+/// Runs the CLI from the repository's root with extra environment variables.
+pub fn astrodog_env(args: &[&str], env: &[(&str, &str)]) -> std::process::Output {
+    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_astrodog"));
+    cmd.args(args).current_dir(repo(""));
+    for (k, v) in env {
+        cmd.env(k, v);
+    }
+    cmd.output().expect("binary runs")
+}
+
+/// Runs the CLI from the repository's root.
+pub fn astrodog(args: &[&str]) -> std::process::Output {
+    astrodog_env(args, &[])
+}
+
+/// A path in this test process's own temporary folder `astrodog-<what>-<pid>`.
+pub fn tmp_in(what: &str, name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("astrodog-{what}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    dir.join(name)
+}
+
 pub fn robot() -> Robot {
     Robot::from_file(repo("urdf/a1.urdf")).expect("shipped URDF loads")
 }
