@@ -47,6 +47,14 @@ fn run(robot: &Robot, sc: &Scenario) -> Vec<Frame> {
     frames
 }
 
+/// The trunk's fastest speed (m/s, from its origin's positions) over `frames`.
+fn fastest_trunk_speed(frames: &[Frame], dt: f64) -> f64 {
+    frames
+        .windows(2)
+        .map(|w| (Vector3::from(w[1].base_pos) - Vector3::from(w[0].base_pos)).norm() / dt)
+        .fold(0.0, f64::max)
+}
+
 fn feet(robot: &Robot) -> Vec<usize> {
     let mut f: Vec<usize> = ["FL_foot", "FR_foot", "RL_foot", "RR_foot"]
         .iter()
@@ -63,10 +71,7 @@ fn a_robot_standing_on_the_ground_stays_at_rest_for_a_minute() {
     let frames = run(&robot, &sc);
     let dt = 1.0 / sc.control_hz;
     // the first second loads the legs with the weight (they start unloaded); then a minute
-    let fastest = frames[240..]
-        .windows(2)
-        .map(|w| (Vector3::from(w[1].base_pos) - Vector3::from(w[0].base_pos)).norm() / dt)
-        .fold(0.0, f64::max);
+    let fastest = fastest_trunk_speed(&frames[240..], dt);
     assert!(fastest < 1e-3, "the trunk moved at up to {fastest} m/s");
     let last = frames.last().unwrap();
     let ground = last
@@ -308,10 +313,7 @@ fn on_a_slope_the_feet_hold_when_friction_exceeds_its_tangent_and_slide_as_coulo
     // mu = 0.8 > tan 10 deg = 0.18: it stands
     let frames = on_slope(&robot, slope, 0.8, 6.0);
     let dt = 1.0 / 240.0;
-    let fastest = frames[240..]
-        .windows(2)
-        .map(|w| (Vector3::from(w[1].base_pos) - Vector3::from(w[0].base_pos)).norm() / dt)
-        .fold(0.0, f64::max);
+    let fastest = fastest_trunk_speed(&frames[240..], dt);
     assert!(
         fastest < 1e-3,
         "on a 10 deg slope with friction 0.8 the trunk moved at {fastest} m/s"

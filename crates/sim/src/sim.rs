@@ -336,22 +336,16 @@ impl Sim {
             let body = bodies.insert(RigidBodyBuilder::fixed());
             let n = g.unit_normal();
             let p = g.point();
+            // the ground meets everything, for detection and for the solver
+            let groups = InteractionGroups::new(GROUND, Group::ALL, InteractionTestMode::And);
             let collider = ColliderBuilder::new(SharedShape::halfspace(RVec::new(
                 n.x as f32, n.y as f32, n.z as f32,
             )))
             .translation(RVec::new(p.x as f32, p.y as f32, p.z as f32))
             .friction(g.friction as f32)
             .friction_combine_rule(CoefficientCombineRule::Max)
-            .collision_groups(InteractionGroups::new(
-                GROUND,
-                Group::ALL,
-                InteractionTestMode::And,
-            ))
-            .solver_groups(InteractionGroups::new(
-                GROUND,
-                Group::ALL,
-                InteractionTestMode::And,
-            ))
+            .collision_groups(groups)
+            .solver_groups(groups)
             .build();
             colliders.insert_with_parent(collider, body, &mut bodies)
         });
