@@ -105,6 +105,15 @@ pub struct TrainSummary {
     pub policy: PathBuf,
 }
 
+/// Whether two training configs' texts say the same thing: equal as TOML tables, so a
+/// comment or a layout change does not stop a resume but any changed value does.
+fn same_settings(a: &str, b: &str) -> bool {
+    match (a.parse::<toml::Table>(), b.parse::<toml::Table>()) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => a == b,
+    }
+}
+
 /// Paths inside a run directory.
 pub fn checkpoint_path(out: &Path) -> PathBuf {
     out.join("checkpoint.safetensors")
@@ -319,7 +328,7 @@ impl Trainer {
                 .map_err(|e| TrainError::Checkpoint(e.to_string()))?;
             let progress: Progress = serde_json::from_value(extra)
                 .map_err(|e| TrainError::Checkpoint(format!("{}: {e}", ckpt.display())))?;
-            if progress.config_text != loaded.text {
+            if !same_settings(&progress.config_text, &loaded.text) {
                 return Err(TrainError::Checkpoint(format!(
                     "{} was written by another training config; refusing to resume",
                     ckpt.display()

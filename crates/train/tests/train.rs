@@ -128,6 +128,18 @@ fn bad_configs_and_foreign_checkpoints_are_refused() {
     let cfg = tiny_config(&dir, "");
     let out = dir.join("run");
     run(&cfg, &out, Some(96), false).unwrap();
+    // the same settings with a comment added and the layout changed resume it
+    let text = std::fs::read_to_string(&cfg).unwrap();
+    std::fs::write(
+        &cfg,
+        format!(
+            "# a note\n{}",
+            text.replace("seed = 3", "seed    = 3 # same")
+        ),
+    )
+    .unwrap();
+    let resumed = run(&cfg, &out, Some(192), true).unwrap();
+    assert_eq!(resumed.steps, 192);
     // another config cannot resume this checkpoint
     let other = tiny_config(&dir, "");
     std::fs::write(
