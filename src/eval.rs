@@ -18,7 +18,7 @@ use astrodog_train::{build_controller, plot, ControllerSpec};
 /// `astrodog eval`.
 #[derive(Args)]
 pub struct EvalArgs {
-    /// Policy file (safetensors), or `zero`.
+    /// Policy file (safetensors), `zero` (the zero-action policy) or `landing` (the compliant landing law).
     #[arg(long)]
     policy: String,
     /// Scenario file, or a directory of scenario files (an evaluation set).
@@ -106,6 +106,17 @@ struct Aggregate {
     mean_torque_rms_end: f64,
     /// Share of all frames with a self-collision.
     self_collision_frame_fraction: f64,
+    /// Over the episodes of scenarios with a ground (None without any): the share that
+    /// landed (see `TouchdownSummary::landed`; an episode that never touched did not).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    landed_rate: Option<f64>,
+    /// Over those that touched: the largest rebound speed as a fraction of the impact
+    /// speed, and the longest time from the first contact to rest (s; None if one never
+    /// came to rest).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    worst_rebound_fraction: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    worst_rest_after_s: Option<Option<f64>>,
 }
 
 #[derive(Serialize)]
@@ -230,6 +241,12 @@ fn aggregate(episodes: &[(&Scenario, &EpisodeSummary)]) -> Aggregate {
     } else {
         0.5 * (speeds[speeds.len() / 2 - 1] + speeds[speeds.len() / 2])
     };
+    let grounded: Vec<_> = episodes.iter().filter(|e| e.0.ground.is_some()).collect();
+    let touched: Vec<_> = grounded
+        .iter()
+        .filter_map(|e| e.1.touchdown.as_ref())
+        .collect();
+    let landed = touched.iter().filter(|t| t.landed).count();
     let frames: usize = episodes.iter().map(|e| e.1.steps + 1).sum();
     let collisions: usize = episodes.iter().map(|e| e.1.self_collision_steps).sum();
     Aggregate {
@@ -252,6 +269,19 @@ fn aggregate(episodes: &[(&Scenario, &EpisodeSummary)]) -> Aggregate {
         median_joint_speed_rms_end: median,
         mean_torque_rms_end: episodes.iter().map(|e| e.1.torque_rms_end).sum::<f64>() / n,
         self_collision_frame_fraction: collisions as f64 / frames.max(1) as f64,
+        landed_rate: (!grounded.is_empty()).then(|| landed as f64 / grounded.len() as f64),
+        worst_rebound_fraction: (!touched.is_empty()).then(|| {
+            touched
+                .iter()
+                .map(|t| t.max_rebound_speed_mps / t.impact_speed_mps.max(1e-9))
+                .fold(0.0, f64::max)
+        }),
+        worst_rest_after_s: (!touched.is_empty()).then(|| {
+            touched
+                .iter()
+                .map(|t| t.rest_after_s)
+                .try_fold(0.0, |w: f64, r| r.map(|r| w.max(r)))
+        }),
     }
 }
 
@@ -350,7 +380,7 @@ pub fn eval_cmd(args: EvalArgs, robot: Robot) -> Result<()> {
     for e in &report.episodes {
         let s = &e.summary;
         println!(
-            "{:<28} final roll {:>7} pitch {:>7} yaw {:>7} deg  work {:>6.0} J  end {:>4.2} rad/s  {}{}",
+            "{:<28} final roll {:>7} pitch {:>7} yaw {:>7} deg  work {:>6.0} J  end {:>4.2} rad/s  {}{}{}",
             e.scenario,
             num(s.final_error_deg[0], 2),
             num(s.final_error_deg[1], 2),
@@ -366,6 +396,17 @@ pub fn eval_cmd(args: EvalArgs, robot: Robot) -> Result<()> {
                 ", landing-ready"
             } else {
                 ""
+            },
+            match &s.touchdown {
+                Some(t) if t.landed => ", landed".to_string(),
+                Some(t) => format!(
+                    ", not landed (rebound {:.3} of {:.3} m/s, rest {})",
+                    t.max_rebound_speed_mps,
+                    t.impact_speed_mps,
+                    t.rest_after_s
+                        .map_or("never".to_string(), |r| format!("after {r:.1} s"))
+                ),
+                None => String::new(),
             }
         );
     }
@@ -383,6 +424,18 @@ pub fn eval_cmd(args: EvalArgs, robot: Robot) -> Result<()> {
         a.median_joint_speed_rms_end,
         a.self_collision_frame_fraction * 100.0
     );
+    if let Some(rate) = a.landed_rate {
+        println!(
+            "landed {:.1}%; largest rebound {:.1}% of the impact speed; {}",
+            rate * 100.0,
+            a.worst_rebound_fraction.unwrap_or(0.0) * 100.0,
+            match a.worst_rest_after_s {
+                Some(Some(r)) => format!("at rest within {r:.1} s of the first contact"),
+                Some(None) => "some never came to rest".to_string(),
+                None => "none touched the ground".to_string(),
+            }
+        );
+    }
     Ok(())
 }
 

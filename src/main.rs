@@ -79,7 +79,8 @@ struct EpisodeArgs {
     /// Scenario file (TOML).
     #[arg(long)]
     scenario: PathBuf,
-    /// Policy file, or `zero` for the built-in zero-action policy (the default).
+    /// Policy file, `zero` for the built-in zero-action policy (the default), or
+    /// `landing` for the built-in compliant landing law (for scenarios with a ground).
     #[arg(long, conflicts_with = "script")]
     policy: Option<String>,
     /// Scripted joint targets (TOML).

@@ -10,6 +10,7 @@ mod mdp;
 mod reward;
 mod runner;
 mod stepper;
+pub mod touchdown;
 mod trajectory;
 
 pub use controller::{Controller, ScriptController, ZeroPolicy};
@@ -23,6 +24,7 @@ pub use runner::{
     LANDING_MAX_JOINT_SPEED_RMS, LANDING_WINDOW_S,
 };
 pub use stepper::{decides_at, hold_start, steers_at, Hold, HoldPose, Sensed, Stepper, FEET};
+pub use touchdown::{CompliantLanding, TouchdownMeter, TouchdownSummary};
 pub use trajectory::{TrajectoryFile, TrajectoryWriter};
 
 pub use astrodog_sim::{Frame, Robot, Scenario, Sim};

@@ -8,6 +8,7 @@ use serde::Serialize;
 use crate::controller::Controller;
 use crate::reward::{attitude_error, RewardConfig};
 use crate::stepper::{below_trunk, Stepper, FEET};
+use crate::touchdown::{TouchdownMeter, TouchdownSummary};
 
 /// One control step as the sinks see it: the frame and its reward terms.
 pub struct StepRecord<'a> {
@@ -65,6 +66,9 @@ pub struct EpisodeSummary {
     /// self-collision, all four feet below the trunk's plane (None without a success
     /// criterion).
     pub landing_ready: Option<bool>,
+    /// How the landing went, in a scenario with a ground whose robot touched it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub touchdown: Option<TouchdownSummary>,
 }
 
 /// Over how long the end of an episode is judged for landing (s).
@@ -159,6 +163,7 @@ pub struct EpisodeMeter {
     work: f64,
     window: (usize, f64, f64, usize),
     feet_under: usize,
+    touchdown: Option<TouchdownMeter>,
 }
 
 impl EpisodeMeter {
@@ -186,6 +191,7 @@ impl EpisodeMeter {
             work: 0.0,
             window: (0, 0.0, 0.0, 0),
             feet_under: 0,
+            touchdown: TouchdownMeter::new(sc, robot),
         }
     }
 
@@ -239,6 +245,9 @@ impl EpisodeMeter {
             .drift_max
             .max((nalgebra::Vector3::from(frame.angular_momentum) - self.l0).norm());
         self.feet_under = feet_under(frame, &self.feet);
+        if let Some(t) = self.touchdown.as_mut() {
+            t.add(frame);
+        }
     }
 
     /// The summary of the frames added, for the controller described.
@@ -280,6 +289,7 @@ impl EpisodeMeter {
             self_collision_steps_end: window_collisions,
             feet_under_trunk_end: self.feet_under,
             landing_ready,
+            touchdown: self.touchdown.as_ref().and_then(TouchdownMeter::summary),
         }
     }
 }

@@ -35,6 +35,9 @@ pub struct Sensed {
     pub attitude: UnitQuaternion<f64>,
     /// Trunk angular velocity in its own frame (rad/s) as a gyro measures it.
     pub body_rate: Vector3<f64>,
+    /// Whether any link touched the ground in the last control step (a contact sensor;
+    /// always false in free flight).
+    pub touching_ground: bool,
 }
 
 /// What the drive holds in the landing hold.
@@ -306,6 +309,7 @@ impl Stepper {
                 qd,
                 attitude: att,
                 body_rate,
+                touching_ground: !self.sim.ground_links().is_empty(),
             };
             self.sensed = Some((self.tick, s));
         }

@@ -1051,6 +1051,8 @@ fn sensed_of(
         qd: joints(qd, "qd")?,
         attitude: quat(quat_wxyz)?,
         body_rate: rate.into(),
+        // the flight has no ground
+        touching_ground: false,
     })
 }
 

@@ -647,6 +647,12 @@ impl Sim {
         &self.contacts
     }
 
+    /// Links touching the ground during the last control step (link indices,
+    /// ascending; empty without a ground).
+    pub fn ground_links(&self) -> &[usize] {
+        &self.ground_links
+    }
+
     /// Mass, centre of mass, inertia and velocity of every link (a merged link moves
     /// with its body: rapier's Jacobian gives the velocity of the body's centre of mass).
     fn link_states(&self) -> Vec<LinkState> {

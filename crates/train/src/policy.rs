@@ -4,8 +4,8 @@
 use std::path::Path;
 
 use astrodog_env::{
-    action_to_targets, AttitudeEncoding, Controller, Hold, HoldPose, ObservationSpec,
-    ScriptController, Sensed, ZeroPolicy,
+    action_to_targets, AttitudeEncoding, CompliantLanding, Controller, Hold, HoldPose,
+    ObservationSpec, ScriptController, Sensed, ZeroPolicy,
 };
 use astrodog_ppo::Policy;
 use astrodog_sim::{attitude::Goal, Robot, Scenario, Script, JOINT_NAMES, NUM_JOINTS};
@@ -142,6 +142,8 @@ impl PolicyController {
 pub enum ControllerSpec {
     /// The built-in zero-action policy.
     Zero,
+    /// The built-in compliant landing law ([`CompliantLanding`]), named `landing`.
+    Landing,
     /// A trained policy file; `sample` seeds sampled actions instead of the mean.
     Policy {
         /// The safetensors file.
@@ -154,12 +156,13 @@ pub enum ControllerSpec {
 }
 
 impl ControllerSpec {
-    /// From a command line's `--script` and `--policy` (a file, or `zero`): the script
+    /// From a command line's `--script` and `--policy` (a file, `zero` or `landing`): the script
     /// wins, then the policy, then the zero policy.
     pub fn from_args(script: Option<&Path>, policy: Option<&str>) -> Self {
         match (script, policy) {
             (Some(p), _) => ControllerSpec::Script(p.to_path_buf()),
             (None, Some("zero")) | (None, None) => ControllerSpec::Zero,
+            (None, Some("landing")) => ControllerSpec::Landing,
             (None, Some(p)) => ControllerSpec::Policy {
                 path: p.into(),
                 sample: None,
@@ -178,6 +181,7 @@ pub fn build_controller(
 ) -> Result<Box<dyn Controller + Send>, TrainError> {
     Ok(match spec {
         ControllerSpec::Zero => Box::new(ZeroPolicy::new(robot)),
+        ControllerSpec::Landing => Box::new(CompliantLanding::default()),
         ControllerSpec::Policy { path, sample } => {
             let c = PolicyController::load(path, robot, scenario)?;
             Box::new(match sample {

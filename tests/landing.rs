@@ -1,0 +1,171 @@
+//! Touchdown (`astrodog_env::touchdown`): a landing is judged feet first, by its rebound
+//! against its impact speed, by what touches the ground and by when the robot is at rest
+//! standing; the compliant landing law lands where holding the pose stiffly rebounds.
+
+mod common;
+
+use astrodog_env::{
+    run_episode, CompliantLanding, Controller, Episode, EpisodeSummary, RewardConfig,
+    ScriptController, TouchdownSummary,
+};
+use astrodog_sim::{Fidelity, Scenario, Script};
+use common::{astrodog, repo, robot, tmp_in};
+use rayon::prelude::*;
+
+/// A drop from the landing stance, `gap_m` above level ground, at `down_mps`.
+fn drop(down_mps: f64, gap_m: f64) -> Scenario {
+    let stance: String = ["FL", "FR", "RL", "RR"]
+        .iter()
+        .map(|l| {
+            format!(
+                "{l}_thigh_joint = {}\n{l}_calf_joint = {}\n",
+                astrodog_env::touchdown::STANCE[1],
+                astrodog_env::touchdown::STANCE[2]
+            )
+        })
+        .collect();
+    // in the stance each foot's sphere (radius 0.02) is 0.2 m under the trunk's origin
+    let height = -0.22 - gap_m;
+    Scenario::from_toml(
+        &format!(
+            "name = \"drop\"\nduration_s = 8.0\ngravity_mps2 = [0.0, 0.0, -0.05]\n\
+             [initial]\nbase_velocity_mps = [0.0, 0.0, {}]\n[initial.joints]\n{stance}\
+             [ground]\nheight_m = {height}\n",
+            -down_mps
+        ),
+        "drop",
+    )
+    .expect("scenario")
+}
+
+fn land(sc: &Scenario, controller: &mut dyn Controller, fidelity: Fidelity) -> EpisodeSummary {
+    let robot = robot();
+    let sim = sc.build_sim(&robot, Some(fidelity)).expect("sim");
+    let mut ep = Episode::new(sim, sc.clone());
+    run_episode(&mut ep, controller, RewardConfig::default(), &mut []).expect("episode")
+}
+
+fn stiff(sc: &Scenario) -> ScriptController {
+    let hold = sc.initial_joints(&robot()).expect("joints");
+    ScriptController::new(Script::from_toml("", "hold").unwrap(), hold, "hold")
+}
+
+fn touchdown(s: &EpisodeSummary) -> &TouchdownSummary {
+    s.touchdown.as_ref().expect("the robot touched the ground")
+}
+
+#[test]
+fn the_compliant_law_lands_where_holding_the_pose_stiffly_rebounds() {
+    for down in [0.1, 0.3, 0.5] {
+        let sc = drop(down, 0.02);
+        let soft = land(&sc, &mut CompliantLanding::default(), Fidelity::Fast);
+        let t = touchdown(&soft);
+        // free fall to the contact: v0 + g t, not computed by rapier
+        let expected = down + 0.05 * t.contact_s;
+        assert!(
+            (t.impact_speed_mps - expected).abs() < 0.01 * expected,
+            "impact at {} m/s, free fall says {expected}",
+            t.impact_speed_mps
+        );
+        assert!(t.feet_first && t.first_links.len() == 4, "{t:?}");
+        assert!(t.landed, "{down} m/s: {t:?}");
+        assert!(
+            t.max_rebound_speed_mps <= 0.2 * t.impact_speed_mps,
+            "{down} m/s: {t:?}"
+        );
+        assert!(t.rest_after_s.is_some_and(|r| r <= 10.0), "{t:?}");
+        // the drive's full stiffness is a spring: the trunk leaves the ground again
+        let hard = land(&sc, &mut stiff(&sc), Fidelity::Fast);
+        let h = touchdown(&hard);
+        assert!(
+            h.max_rebound_speed_mps > 0.2 * h.impact_speed_mps && !h.landed,
+            "{down} m/s, stiff: {h:?}"
+        );
+    }
+}
+
+#[test]
+fn a_robot_that_tips_onto_its_trunk_or_never_comes_down_has_not_landed() {
+    // the nominal pose (feet behind the hips) landing stiffly pitches the trunk over
+    // its front feet onto its hips
+    let text = "name = \"tip\"\nduration_s = 12.0\ngravity_mps2 = [0.0, 0.0, -0.05]\n\
+                [initial]\nbase_velocity_mps = [0.0, 0.0, -0.2]\n[ground]\nheight_m = -0.235\n";
+    let sc = Scenario::from_toml(text, "tip").unwrap();
+    let mut zero = astrodog_env::ZeroPolicy::new(&robot());
+    let s = land(&sc, &mut zero, Fidelity::Fast);
+    let t = touchdown(&s);
+    assert!(t.feet_first, "{t:?}");
+    assert!(t.body_contact_steps > 0 && !t.landed, "{t:?}");
+    // a ground it never reaches: no touchdown to judge
+    let far = Scenario::from_toml(&text.replace("-0.235", "-50.0"), "far").unwrap();
+    let s = land(&far, &mut zero, Fidelity::Fast);
+    assert_eq!(s.touchdown, None);
+}
+
+#[test]
+fn the_public_landing_set_lands_in_both_fidelities() {
+    let mut files: Vec<_> = std::fs::read_dir(repo("tests/scenarios/eval/landing"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    files.sort();
+    assert_eq!(files.len(), 50);
+    for fidelity in [Fidelity::Fast, Fidelity::Accurate] {
+        let landed = files
+            .par_iter()
+            .filter(|f| {
+                let sc = Scenario::from_file(f).unwrap();
+                let s = land(&sc, &mut CompliantLanding::default(), fidelity);
+                s.touchdown.is_some_and(|t| t.landed)
+            })
+            .count();
+        // issue 11's bar for whole hops: 90 % land and come to rest upright
+        assert!(landed >= 45, "{fidelity:?}: {landed} of 50 landed");
+    }
+}
+
+#[test]
+fn run_and_eval_report_the_touchdown() {
+    let sc = repo("tests/scenarios/eval/landing/landing_s0_000.toml");
+    let sc = sc.to_str().unwrap();
+    let out = tmp_in("landing", "run.json");
+    let run = astrodog(&[
+        "run",
+        "--scenario",
+        sc,
+        "--policy",
+        "landing",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let file: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let t = &file["summary"]["touchdown"];
+    assert_eq!(t["landed"], true, "{t}");
+    assert!(t["impact_speed_mps"].as_f64().unwrap() > 0.1, "{t}");
+    let eval = astrodog(&["eval", "--policy", "landing", "--scenario", sc, "--json"]);
+    assert!(
+        eval.status.success(),
+        "{}",
+        String::from_utf8_lossy(&eval.stderr)
+    );
+    let report: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
+    assert_eq!(report["landed_rate"], 1.0, "{report}");
+    // a scenario without a ground has no touchdown to report
+    let free = astrodog(&[
+        "eval",
+        "--policy",
+        "landing",
+        "--scenario",
+        repo("tests/scenarios/pitch30_2s.toml").to_str().unwrap(),
+        "--json",
+    ]);
+    let report: serde_json::Value = serde_json::from_slice(&free.stdout).unwrap();
+    assert!(report.get("landed_rate").is_none(), "{report}");
+}
