@@ -1,6 +1,7 @@
 //! The steered landing: in a flight's last seconds, the joints move the legs into the
-//! nominal pose while they turn the trunk onto the attitude from which, legs still, the
-//! tumble carries it to the goal at the landing; in the last second they are still.
+//! landing stance ([`stance_pose`]: each foot under its hip, ready for the ground) while
+//! they turn the trunk onto the attitude from which, legs still, the tumble carries it
+//! to the goal at the landing; in the last second they are still.
 //!
 //! Free flight conserves the angular momentum `L` (world frame). With the trunk's body
 //! rate `w`, joint angles `q` and speeds `qd`, `L = R (I_c(q) w + H(q) qd)`
@@ -15,6 +16,7 @@ use astrodog_sim::{attitude::Goal, reference::centroidal_map, Robot, Scenario, N
 use nalgebra::{Matrix3, SMatrix, SVector, UnitQuaternion, Vector3};
 
 use crate::stepper::Sensed;
+use crate::touchdown::stance_pose;
 
 /// Seconds at the end of a steered landing in which the targets hold still (the
 /// landing-ready window).
@@ -26,11 +28,11 @@ const MOMENTUM_TAU_S: f64 = 0.25;
 const CORRECT_TAU_S: f64 = 0.4;
 /// The largest trunk rate (rad/s) a correction asks of the legs.
 const MAX_CORRECTION_RADPS: f64 = 0.35;
-/// Rate (1/s) at which the null-space motion pulls the legs to the nominal pose.
+/// Rate (1/s) at which the null-space motion pulls the legs to the stance.
 const POSE_GAIN: f64 = 2.0;
 /// The fastest joint speed (rad/s) the steering commands.
 const MAX_JOINT_SPEED: f64 = 4.0;
-/// How far (rad) a correction takes a joint from the nominal pose.
+/// How far (rad) a correction takes a joint from the stance.
 const EXCURSION_RAD: f64 = 0.4;
 /// Runge-Kutta steps of the landing prediction.
 const PREDICT_STEPS: usize = 8;
@@ -40,8 +42,9 @@ const PREDICT_STEPS: usize = 8;
 pub struct Steering {
     robot: Robot,
     goal: Goal,
-    nominal: [f64; NUM_JOINTS],
-    inertia_nominal_inv: Matrix3<f64>,
+    /// The pose the legs settle into: the landing stance.
+    pose: [f64; NUM_JOINTS],
+    inertia_pose_inv: Matrix3<f64>,
     /// The drive's `kd / kp` (s): how far a PD target leads a joint moving at speed.
     lead_s: f64,
     /// The momentum estimate (world frame), once a reading exists.
@@ -49,24 +52,24 @@ pub struct Steering {
     /// The joint reference the targets follow, from the first call's joint angles.
     reference: Option<[f64; NUM_JOINTS]>,
     last: [f64; NUM_JOINTS],
-    /// Whether the legs have reached the nominal pose.
+    /// Whether the legs have reached the stance.
     settled: bool,
 }
 
 impl Steering {
     /// A steering law for a robot, a goal and a drive of gains `kp`, `kd`.
     pub fn new(robot: &Robot, goal: Goal, kp: f64, kd: f64) -> Self {
-        let nominal = robot.nominal_pose();
-        let (ic, _) = centroidal_map(robot, &nominal);
+        let pose = stance_pose();
+        let (ic, _) = centroidal_map(robot, &pose);
         Self {
-            inertia_nominal_inv: ic.try_inverse().unwrap_or_else(Matrix3::identity),
+            inertia_pose_inv: ic.try_inverse().unwrap_or_else(Matrix3::identity),
             lead_s: if kp > 0.0 { kd / kp } else { 0.0 },
             robot: robot.clone(),
             goal,
-            nominal,
+            pose,
             momentum: None,
             reference: None,
-            last: nominal,
+            last: pose,
             settled: false,
         }
     }
@@ -84,12 +87,12 @@ impl Steering {
     }
 
     /// The attitude the trunk reaches at the landing, `t` seconds on, if the legs hold
-    /// the nominal pose from now: the torque-free motion of a rigid body of the nominal
-    /// inertia with momentum `l` (world frame), integrated with classical Runge-Kutta.
+    /// the stance from now: the torque-free motion of a rigid body of the nominal robot's
+    /// inertia in the stance with momentum `l` (world frame), integrated with classical Runge-Kutta.
     pub fn predict(&self, q: UnitQuaternion<f64>, l: &Vector3<f64>, t: f64) -> UnitQuaternion<f64> {
         let deriv = |x: &nalgebra::Quaternion<f64>| {
             let r = UnitQuaternion::from_quaternion(*x);
-            let w = self.inertia_nominal_inv * (r.inverse() * l);
+            let w = self.inertia_pose_inv * (r.inverse() * l);
             x * nalgebra::Quaternion::from_parts(0.0, w * 0.5)
         };
         let h = t / PREDICT_STEPS as f64;
@@ -145,12 +148,12 @@ impl Steering {
         let damped = aat + Matrix3::identity() * (1e-4 * aat.trace() / 3.0).max(1e-12);
         let pinv: SMatrix<f64, NUM_JOINTS, 3> =
             am.transpose() * damped.try_inverse().unwrap_or_else(Matrix3::zeros);
-        let pose = SVector::<f64, NUM_JOINTS>::from_fn(|k, _| self.nominal[k] - reference[k]);
+        let pose = SVector::<f64, NUM_JOINTS>::from_fn(|k, _| self.pose[k] - reference[k]);
         let null = SMatrix::<f64, NUM_JOINTS, NUM_JOINTS>::identity() - pinv * am;
         let mut cmd = if self.settled {
             pinv * wc + null * pose * POSE_GAIN
         } else {
-            // first into the nominal pose, in a straight line at a bounded speed
+            // first into the stance, in a straight line at a bounded speed
             self.settled = pose.amax() <= MAX_JOINT_SPEED * dt;
             pose / dt
         };
@@ -162,8 +165,8 @@ impl Steering {
         for k in 0..NUM_JOINTS {
             let lim = self.robot.limits[k];
             let (lo, hi) = (
-                lim.lower.max(self.nominal[k] - EXCURSION_RAD),
-                lim.upper.min(self.nominal[k] + EXCURSION_RAD),
+                lim.lower.max(self.pose[k] - EXCURSION_RAD),
+                lim.upper.min(self.pose[k] + EXCURSION_RAD),
             );
             reference[k] = (reference[k] + cmd[k] * dt).clamp(lim.lower, lim.upper);
             if self.settled {
@@ -182,7 +185,7 @@ mod tests {
     use super::*;
     use crate::reward::RewardConfig;
     use crate::stepper::{Hold, Stepper};
-    use astrodog_sim::Scenario;
+    use astrodog_sim::{InitialState, Scenario, Sim};
 
     fn scenario(extra: &str) -> Scenario {
         Scenario::from_toml(
@@ -228,14 +231,23 @@ mod tests {
         let sc = scenario(
             "[initial]\nattitude_deg = [40.0, 20.0, -10.0]\nbody_rate_dps = [6.0, -6.0, 4.0]\n",
         );
-        let mut sim = sc.build_sim(&robot, None).unwrap();
         let goal = sc.goal();
         let st = Steering::new(&robot, goal, 1.0, 0.1);
-        let (ic, _) = centroidal_map(&robot, &robot.nominal_pose());
+        // the legs still in the stance the prediction assumes
+        let still = stance_pose();
+        let mut sim = Sim::new(
+            robot.clone(),
+            sc.sim_config(None),
+            &InitialState {
+                joints: still,
+                ..sc.initial_state(&robot).unwrap()
+            },
+        )
+        .unwrap();
+        let (ic, _) = centroidal_map(&robot, &still);
         let l = sim.attitude() * (ic * sim.body_rate());
         let start = sim.attitude();
         let predicted = st.predict(start, &l, 4.0);
-        let still = robot.nominal_pose();
         for _ in 0..(4.0 * 240.0) as usize {
             sim.step(&still).unwrap();
         }

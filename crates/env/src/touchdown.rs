@@ -160,6 +160,11 @@ pub const STANCE: [f64; 3] = [
     -2.0 * std::f64::consts::FRAC_PI_3,
 ];
 
+/// [`STANCE`] for all four legs, in the canonical joint order.
+pub fn stance_pose() -> [f64; NUM_JOINTS] {
+    std::array::from_fn(|k| STANCE[k % 3])
+}
+
 /// The compliant landing law: until the ground is felt it holds the pose it started
 /// with; from the first contact on it commands `q + stiffness (stance - q)`, so that the
 /// drive acts as a spring of `stiffness` times its own towards the stance pose with its
@@ -179,7 +184,7 @@ impl CompliantLanding {
     /// The law with a stiffness (fraction of the drive's, in (0, 1]).
     pub fn new(stiffness: f64) -> Self {
         Self {
-            stance: std::array::from_fn(|k| STANCE[k % 3]),
+            stance: stance_pose(),
             stiffness,
             held: None,
             touched: false,
