@@ -5,22 +5,13 @@
 
 mod common;
 
-use astrodog_sim::{Frame, Robot, Scenario, Shape, Sim};
+use astrodog_sim::{Frame, Robot, Scenario, Sim};
 use common::{astrodog, robot};
 use nalgebra::Vector3;
 
 /// Height of the trunk's origin above the feet's lowest points, level, in the nominal pose.
 fn standing_height(robot: &Robot) -> f64 {
-    let poses = robot.forward_kinematics(&robot.nominal_pose());
-    let mut lowest = f64::INFINITY;
-    for (link, pose) in robot.links.iter().zip(&poses) {
-        for g in &link.collision {
-            if let Shape::Sphere { radius } = g.shape {
-                lowest = lowest.min(pose.mul(&g.origin).translation.z - radius);
-            }
-        }
-    }
-    -lowest
+    robot.standing_heights(&robot.nominal_pose()).0
 }
 
 fn scenario(robot: &Robot, duration_s: f64, above_m: f64, initial: &str, ground: &str) -> Scenario {

@@ -4,11 +4,13 @@
 
 mod common;
 
+use astrodog_env::touchdown::stance_pose;
 use astrodog_env::{
-    run_episode, CompliantLanding, Controller, Episode, EpisodeSummary, RewardConfig,
-    ScriptController, TouchdownSummary,
+    run_episode, run_stepper, CompliantLanding, Controller, Episode, EpisodeSummary, FrameSink,
+    RewardConfig, ScriptController, StepRecord, Stepper, TouchdownSummary,
 };
-use astrodog_sim::{Fidelity, Scenario, Script};
+use astrodog_sim::{Fidelity, Phase, Scenario, Script, Sim};
+use astrodog_train::PolicyController;
 use common::{astrodog, repo, robot, tmp_in};
 use rayon::prelude::*;
 
@@ -17,15 +19,12 @@ fn drop(down_mps: f64, gap_m: f64) -> Scenario {
     let stance: String = ["FL", "FR", "RL", "RR"]
         .iter()
         .map(|l| {
-            format!(
-                "{l}_thigh_joint = {}\n{l}_calf_joint = {}\n",
-                astrodog_env::touchdown::STANCE[1],
-                astrodog_env::touchdown::STANCE[2]
-            )
+            let q = stance_pose();
+            format!("{l}_thigh_joint = {}\n{l}_calf_joint = {}\n", q[1], q[2])
         })
         .collect();
-    // in the stance each foot's sphere (radius 0.02) is 0.2 m under the trunk's origin
-    let height = -0.22 - gap_m;
+    let (standing, _) = robot().standing_heights(&stance_pose());
+    let height = -standing - gap_m;
     Scenario::from_toml(
         &format!(
             "name = \"drop\"\nduration_s = 8.0\ngravity_mps2 = [0.0, 0.0, -0.05]\n\
@@ -85,17 +84,25 @@ fn the_compliant_law_lands_where_holding_the_pose_stiffly_rebounds() {
 }
 
 #[test]
-fn a_robot_that_tips_onto_its_trunk_or_never_comes_down_has_not_landed() {
-    // the nominal pose (feet behind the hips) landing stiffly pitches the trunk over
-    // its front feet onto its hips
+fn a_robot_that_tips_onto_its_hips_or_never_comes_down_has_not_landed() {
+    // the nominal pose has its feet 15 cm behind the hips: held stiffly, the landing
+    // pitches the trunk over its front feet onto its hips
     let text = "name = \"tip\"\nduration_s = 12.0\ngravity_mps2 = [0.0, 0.0, -0.05]\n\
                 [initial]\nbase_velocity_mps = [0.0, 0.0, -0.2]\n[ground]\nheight_m = -0.235\n";
     let sc = Scenario::from_toml(text, "tip").unwrap();
-    let mut zero = astrodog_env::ZeroPolicy::new(&robot());
-    let s = land(&sc, &mut zero, Fidelity::Fast);
+    let s = land(&sc, &mut stiff(&sc), Fidelity::Fast);
     let t = touchdown(&s);
     assert!(t.feet_first, "{t:?}");
     assert!(t.body_contact_steps > 0 && !t.landed, "{t:?}");
+    // the zero policy flies in the nominal pose too; the landing law that takes over
+    // at the contact moves the feet under the hips, and the trunk leaves the ground
+    let mut zero = astrodog_env::ZeroPolicy::new(&robot());
+    let s = land(&sc, &mut zero, Fidelity::Fast);
+    let t = touchdown(&s);
+    assert!(
+        t.max_rebound_speed_mps > 0.2 * t.impact_speed_mps && !t.landed,
+        "{t:?}"
+    );
     // a ground it never reaches: no touchdown to judge
     let far = Scenario::from_toml(&text.replace("-0.235", "-50.0"), "far").unwrap();
     let s = land(&far, &mut zero, Fidelity::Fast);
@@ -148,6 +155,9 @@ fn run_and_eval_report_the_touchdown() {
         serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
     let t = &file["summary"]["touchdown"];
     assert_eq!(t["landed"], true, "{t}");
+    let frames = file["frames"].as_array().unwrap();
+    assert_eq!(frames[0]["phase"], "flight");
+    assert_eq!(frames.last().unwrap()["phase"], "rest");
     assert!(t["impact_speed_mps"].as_f64().unwrap() > 0.1, "{t}");
     let eval = astrodog(&["eval", "--policy", "landing", "--scenario", sc, "--json"]);
     assert!(
@@ -168,4 +178,82 @@ fn run_and_eval_report_the_touchdown() {
     ]);
     let report: serde_json::Value = serde_json::from_slice(&free.stdout).unwrap();
     assert!(report.get("landed_rate").is_none(), "{report}");
+}
+
+/// The phases of an episode's frames, each once, in order.
+struct Phases(Vec<Phase>);
+
+impl FrameSink for Phases {
+    fn frame(&mut self, _: &Sim, rec: &StepRecord<'_>) -> astrodog_sim::Result<()> {
+        let p = rec.frame.ground.as_ref().expect("a ground").phase;
+        if self.0.last() != Some(&p) {
+            self.0.push(p);
+        }
+        Ok(())
+    }
+}
+
+#[test]
+fn the_touchdown_comes_when_free_fall_says() {
+    // from rest 0.3 m above the ground, legs held in the stance: the ballistic
+    // prediction the stepper makes at the start against rapier's first contact
+    let sc = drop(0.0, 0.3);
+    let robot = robot();
+    let stepper = Stepper::new(
+        sc.build_sim(&robot, None).unwrap(),
+        sc.clone(),
+        RewardConfig::default(),
+        1,
+    );
+    // sqrt(2 h / g) for the 0.3 m the centre of mass falls
+    let analytic = (2.0 * 0.3 / 0.05f64).sqrt();
+    assert!(
+        (stepper.landing_s() - analytic).abs() < 1e-6,
+        "predicted {} s, free fall {analytic} s",
+        stepper.landing_s()
+    );
+    let s = land(&sc, &mut CompliantLanding::default(), Fidelity::Fast);
+    let t = touchdown(&s);
+    assert!(
+        (t.contact_s - analytic).abs() <= 2.0 / sc.control_hz,
+        "first contact at {} s, predicted {analytic} s",
+        t.contact_s
+    );
+}
+
+#[test]
+fn a_whole_flight_rights_the_robot_and_lands_it() {
+    // the robust policy flies (it observes the time left to the predicted touchdown and
+    // steers its landing hold into the stance), the landing law takes over at the
+    // first contact
+    let robot = robot();
+    let sc = Scenario::from_file(repo("tests/scenarios/flight_landing.toml")).unwrap();
+    let mut policy =
+        PolicyController::load(&repo("policies/robust.stage3.safetensors"), &robot, &sc).unwrap();
+    let mut stepper = Stepper::for_controller(
+        sc.build_sim(&robot, None).unwrap(),
+        sc.clone(),
+        RewardConfig::default(),
+        &policy,
+    );
+    let predicted = stepper.landing_s();
+    let mut phases = Phases(Vec::new());
+    let s = run_stepper(&mut stepper, &mut policy, &mut [&mut phases]).unwrap();
+    let t = touchdown(&s);
+    assert_eq!(
+        phases.0,
+        [Phase::Flight, Phase::Landing, Phase::Rest],
+        "{t:?}"
+    );
+    assert!(
+        (t.contact_s - predicted).abs() < 0.2,
+        "touchdown at {} s, predicted {predicted} s",
+        t.contact_s
+    );
+    let worst = t
+        .error_at_contact_deg
+        .iter()
+        .fold(0.0f64, |a, b| a.max(b.abs()));
+    assert!(worst < 10.0, "{t:?}");
+    assert!(t.landed, "{t:?}");
 }

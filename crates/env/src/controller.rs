@@ -21,6 +21,12 @@ pub trait Controller {
     fn hold(&self) -> Hold {
         Hold::default()
     }
+    /// Whether it drives the joints on the ground too. If not (the default: a flight
+    /// policy), the stepper hands the joints to the compliant landing law
+    /// ([`crate::CompliantLanding`]) at the first ground contact.
+    fn drives_landing(&self) -> bool {
+        false
+    }
 }
 
 /// The built-in zero-action policy: the normalised action 0 on every joint, which the
@@ -68,6 +74,10 @@ impl ScriptController {
 impl Controller for ScriptController {
     fn targets(&mut self, sensed: &Sensed) -> [f64; NUM_JOINTS] {
         self.script.targets(sensed.t, &self.hold)
+    }
+    /// A script's targets hold for the whole episode, on the ground too.
+    fn drives_landing(&self) -> bool {
+        true
     }
     fn describe(&self) -> String {
         format!("script {}", self.name)

@@ -6,7 +6,7 @@
 
 use std::collections::VecDeque;
 
-use astrodog_sim::{attitude::Goal, Perturbation, Result, Robot, Scenario, Sim, NUM_JOINTS};
+use astrodog_sim::{attitude::Goal, Perturbation, Phase, Result, Robot, Scenario, Sim, NUM_JOINTS};
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -15,6 +15,7 @@ use serde::{Deserialize, Serialize};
 use crate::controller::Controller;
 use crate::landing::Steering;
 use crate::reward::{RewardConfig, RewardInput, RewardState, RewardTerms};
+use crate::touchdown::{predicted_touchdown_s, CompliantLanding};
 
 /// The names of the four feet, FL, FR, RL, RR.
 pub const FEET: [&str; 4] = ["FL_foot", "FR_foot", "RL_foot", "RR_foot"];
@@ -164,6 +165,11 @@ pub struct Stepper {
     bias: UnitQuaternion<f64>,
     sensed: Option<(usize, Sensed)>,
     feet: Vec<usize>,
+    /// When the flight ends (s): the predicted touchdown on a scenario's ground, else
+    /// the scenario's end.
+    landing_s: f64,
+    /// What drives the joints from the first ground contact on.
+    landing: Option<CompliantLanding>,
 }
 
 impl Stepper {
@@ -183,7 +189,13 @@ impl Stepper {
             .iter()
             .filter_map(|n| sim.robot().link_index(n))
             .collect();
+        let landing_s = match predicted_touchdown_s(&sim, &scenario) {
+            Some(t) if scenario.ground.is_some() => t,
+            _ => scenario.duration_s,
+        };
         Self {
+            landing_s,
+            landing: scenario.ground.is_some().then(CompliantLanding::default),
             latency: p.latency_steps(scenario.control_hz),
             noise: ChaCha8Rng::seed_from_u64(p.seed),
             gyro_noise: {
@@ -217,14 +229,19 @@ impl Stepper {
         reward: RewardConfig,
         controller: &dyn Controller,
     ) -> Self {
-        Self::new(sim, scenario, reward, controller.decimation()).holding(controller.hold())
+        let mut s =
+            Self::new(sim, scenario, reward, controller.decimation()).holding(controller.hold());
+        if controller.drives_landing() {
+            s.landing = None;
+        }
+        s
     }
 
     /// The landing hold: in the last `hold.seconds` of the scenario no new decision is
     /// made and the drive holds `hold.pose` (0 s: no hold).
     pub fn holding(mut self, hold: Hold) -> Self {
         self.hold_from = hold_start(
-            self.scenario.num_steps(),
+            (self.landing_s * self.scenario.control_hz).round() as usize,
             self.scenario.control_hz,
             hold.seconds,
         );
@@ -330,6 +347,16 @@ impl Stepper {
     /// One control step with a controller: it decides when a decision is due, from
     /// what it senses.
     pub fn control_step(&mut self, controller: &mut dyn Controller) -> Result<RewardTerms> {
+        if !self.flying() {
+            // on the ground the landing law decides, every control step
+            if let Some(mut law) = self.landing.take() {
+                let s = self.sensed().clone();
+                let t = law.targets(&s);
+                self.decide(t);
+                self.landing = Some(law);
+                return self.advance();
+            }
+        }
         if self.decision_due() {
             let s = self.sensed().clone();
             let t = controller.targets(&s);
@@ -342,12 +369,16 @@ impl Stepper {
     /// line, the oldest in it drives the joints, the simulator steps, and the step's
     /// reward is returned.
     pub fn advance(&mut self) -> Result<RewardTerms> {
-        if self.tick == self.hold_from {
+        let flying = self.flying();
+        if self.tick == self.hold_from && flying {
             if let Some(t) = self.hold_targets {
                 self.decide(t);
             }
         }
-        if self.steering.is_some() && steers_at(self.tick, self.decimation, self.hold_from) {
+        if flying
+            && self.steering.is_some()
+            && steers_at(self.tick, self.decimation, self.hold_from)
+        {
             let s = self.sensed().clone();
             let dt = self.decimation as f64 / self.scenario.control_hz;
             if let Some(st) = self.steering.as_mut() {
@@ -382,9 +413,21 @@ impl Stepper {
         }))
     }
 
-    /// Time (s) left to the scenario's end (never negative).
+    /// Time (s) left to the landing (never negative): to the predicted touchdown on a
+    /// scenario's ground, else to the scenario's end.
     fn time_left(&self) -> f64 {
-        (self.scenario.duration_s - self.sim.time()).max(0.0)
+        (self.landing_s - self.sim.time()).max(0.0)
+    }
+
+    /// When the flight ends (s from the episode's start): the touchdown predicted at the
+    /// start on a scenario's ground, else the scenario's end.
+    pub fn landing_s(&self) -> f64 {
+        self.landing_s
+    }
+
+    /// Whether the robot has not touched the ground yet (always, without a ground).
+    pub fn flying(&self) -> bool {
+        self.sim.phase().is_none_or(|p| p == Phase::Flight)
     }
 
     fn reward_needs_feet(&self) -> bool {

@@ -8,7 +8,7 @@
 //! joints are ([`CompliantLanding`]), which keeps the drive's full damping and only a
 //! fraction of its stiffness.
 
-use astrodog_sim::{attitude::Goal, Frame, Robot, Scenario, NUM_JOINTS};
+use astrodog_sim::{attitude::Goal, Frame, Robot, Scenario, Sim, NUM_JOINTS};
 use nalgebra::Vector3;
 use serde::Serialize;
 
@@ -16,8 +16,7 @@ use crate::controller::Controller;
 use crate::reward::attitude_error;
 use crate::stepper::{Sensed, FEET};
 
-/// Trunk speed (m/s) under which a landed robot is at rest.
-pub const REST_SPEED_MPS: f64 = 0.01;
+pub use astrodog_sim::REST_SPEED_MPS;
 /// Largest speed away from the ground after the first contact, as a fraction of the
 /// speed towards it at the contact.
 pub const MAX_REBOUND_FRACTION: f64 = 0.2;
@@ -165,6 +164,36 @@ pub fn stance_pose() -> [f64; NUM_JOINTS] {
     std::array::from_fn(|k| STANCE[k % 3])
 }
 
+/// When the robot in `sim`, flying free in the scenario's gravity from its state now,
+/// touches down on the scenario's ground (s from now): the ballistic time at which its
+/// centre of mass comes down to the height it has standing in the stance. Zero if it
+/// is that low already; None without a ground or if it never comes down.
+pub fn predicted_touchdown_s(sim: &Sim, scenario: &Scenario) -> Option<f64> {
+    let ground = scenario.ground.as_ref()?;
+    let n = ground.unit_normal();
+    let m = sim.momentum();
+    let (_, standing) = sim.robot().standing_heights(&stance_pose());
+    // h(t) = h0 + v t + g t^2 / 2 along the normal
+    let c = n.dot(&(m.com - ground.point())) - standing;
+    let b = n.dot(&m.com_velocity);
+    let a = 0.5 * n.dot(&Vector3::from(scenario.gravity_mps2));
+    if c <= 0.0 {
+        return Some(0.0);
+    }
+    if a.abs() < 1e-15 {
+        return (b < 0.0).then(|| -c / b);
+    }
+    let disc = b * b - 4.0 * a * c;
+    if disc < 0.0 {
+        return None;
+    }
+    let r = disc.sqrt();
+    [(-b - r) / (2.0 * a), (-b + r) / (2.0 * a)]
+        .into_iter()
+        .filter(|t| *t > 0.0)
+        .reduce(f64::min)
+}
+
 /// The compliant landing law: until the ground is felt it holds the pose it started
 /// with; from the first contact on it commands `q + stiffness (stance - q)`, so that the
 /// drive acts as a spring of `stiffness` times its own towards the stance pose with its
@@ -209,5 +238,8 @@ impl Controller for CompliantLanding {
 
     fn describe(&self) -> String {
         format!("compliant landing (stiffness {})", self.stiffness)
+    }
+    fn drives_landing(&self) -> bool {
+        true
     }
 }

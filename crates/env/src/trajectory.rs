@@ -7,8 +7,8 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 use astrodog_sim::{
-    Frame, GroundContact, Result, Robot, Scenario, SelfContact, Sim, SimError, TrajectoryHeader,
-    JOINT_NAMES, NUM_JOINTS, TRAJECTORY_FORMAT,
+    Frame, GroundContact, Phase, Result, Robot, Scenario, SelfContact, Sim, SimError,
+    TrajectoryHeader, JOINT_NAMES, NUM_JOINTS, TRAJECTORY_FORMAT,
 };
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use serde::Deserialize;
@@ -141,6 +141,8 @@ struct RawFrame {
     ground_contacts: Option<Vec<String>>,
     #[serde(default)]
     ground_force_n: Option<f64>,
+    #[serde(default)]
+    phase: Option<String>,
 }
 
 impl TrajectoryFile {
@@ -246,9 +248,18 @@ impl TrajectoryFile {
                         links.push(i);
                     }
                     links.sort_unstable();
+                    let phase = match f.phase.as_deref() {
+                        None => Phase::default(),
+                        Some(name) => Phase::from_name(name).ok_or_else(|| {
+                            at(&format!(
+                                "phase {name:?} is none of flight, landing and rest"
+                            ))
+                        })?,
+                    };
                     Some(GroundContact {
                         links,
                         force_n: force.unwrap_or(0.0),
+                        phase,
                     })
                 }
             };

@@ -16,6 +16,41 @@ pub struct SelfContact {
     pub depth_m: f64,
 }
 
+/// Where an episode with a ground stands.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Phase {
+    /// Before the first ground contact.
+    #[default]
+    Flight,
+    /// From the first ground contact on, while not at rest.
+    Landing,
+    /// At rest standing: every foot (the robot's leaf links) on the ground and the
+    /// trunk's origin slower than [`REST_SPEED_MPS`] over the control step.
+    Rest,
+}
+
+/// Trunk speed (m/s) under which a robot on all its feet is at rest.
+pub const REST_SPEED_MPS: f64 = 0.01;
+
+impl Phase {
+    /// The name files carry.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Phase::Flight => "flight",
+            Phase::Landing => "landing",
+            Phase::Rest => "rest",
+        }
+    }
+
+    /// The phase of a name files carry (None for a name that is not one).
+    pub fn from_name(name: &str) -> Option<Self> {
+        [Phase::Flight, Phase::Landing, Phase::Rest]
+            .into_iter()
+            .find(|p| p.name() == name)
+    }
+}
+
 /// The robot on the ground during one control step (scenarios with a `[ground]`).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct GroundContact {
@@ -23,6 +58,8 @@ pub struct GroundContact {
     pub links: Vec<usize>,
     /// Total normal force of the ground on the robot (N), averaged over the step.
     pub force_n: f64,
+    /// The episode's phase after this control step.
+    pub phase: Phase,
 }
 
 /// The state after one control step.
@@ -86,6 +123,8 @@ pub struct FrameRecord<'a> {
     ground_contacts: Option<Vec<&'a str>>,
     #[serde(skip_serializing_if = "Option::is_none")]
     ground_force_n: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    phase: Option<&'static str>,
 }
 
 impl Frame {
@@ -129,6 +168,7 @@ impl Frame {
                     .collect()
             }),
             ground_force_n: self.ground.as_ref().map(|g| g.force_n),
+            phase: self.ground.as_ref().map(|g| g.phase.name()),
         }
     }
 }

@@ -25,7 +25,8 @@ mod sim;
 pub use config::{Fidelity, SelfCollision, SimConfig};
 pub use error::{escape_control, one_line, Result, SimError};
 pub use frame::{
-    Frame, FrameRecord, GroundContact, SelfContact, TrajectoryHeader, TRAJECTORY_FORMAT,
+    Frame, FrameRecord, GroundContact, Phase, SelfContact, TrajectoryHeader, REST_SPEED_MPS,
+    TRAJECTORY_FORMAT,
 };
 pub use ground::Ground;
 pub use perturb::Perturbation;

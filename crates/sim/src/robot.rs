@@ -395,6 +395,25 @@ impl Robot {
         std::array::from_fn(|k| 0.5 * (self.limits[k].lower + self.limits[k].upper))
     }
 
+    /// Standing level in pose `q`: how far above the ground the trunk's origin and the
+    /// centre of mass are (m), the ground touching the lowest point of the robot's
+    /// spheres (the feet).
+    pub fn standing_heights(&self, q: &[f64; NUM_JOINTS]) -> (f64, f64) {
+        let poses = self.forward_kinematics(q);
+        let mut lowest = f64::INFINITY;
+        let mut com = Vector3::zeros();
+        for (link, pose) in self.links.iter().zip(&poses) {
+            com += pose.transform_point(&link.inertial.com) * link.inertial.mass;
+            for g in &link.collision {
+                if let Shape::Sphere { radius } = g.shape {
+                    lowest = lowest.min(pose.mul(&g.origin).translation.z - radius);
+                }
+            }
+        }
+        let com = com / self.total_mass();
+        (-lowest, com.z - lowest)
+    }
+
     /// Total mass (kg).
     pub fn total_mass(&self) -> f64 {
         self.links.iter().map(|l| l.inertial.mass).sum()

@@ -12,8 +12,13 @@ use rapier3d_urdf::{UrdfLoaderOptions, UrdfMultibodyOptions, UrdfRobot};
 use crate::attitude;
 use crate::config::{SelfCollision, SimConfig};
 use crate::error::{Result, SimError};
-use crate::frame::{Frame, GroundContact, SelfContact};
+use crate::frame::{Frame, GroundContact, Phase, SelfContact, REST_SPEED_MPS};
 use crate::robot::{Inertial, Robot, NUM_JOINTS};
+
+/// How close (m) a link's contact point must be to the ground to count as touching
+/// it: a foot at rest under its robot's weight in weak gravity sits within a fraction
+/// of a millimetre of the plane, its contact points at distances of either sign.
+pub const GROUND_TOUCH_M: f64 = 1e-3;
 
 /// Initial state of an episode.
 #[derive(Clone, Debug, PartialEq)]
@@ -144,6 +149,9 @@ pub struct Sim {
     ground_collider: Option<ColliderHandle>,
     /// Links that touched the ground in this control step (ascending).
     ground_links: Vec<usize>,
+    /// The robot's feet: its leaf links.
+    feet: Vec<usize>,
+    phase: Phase,
     /// Normal impulse of the ground on the robot in this control step (N s).
     ground_impulse: f64,
     /// Number of generalized velocities of the root (6 free, 3 planar).
@@ -479,6 +487,8 @@ impl Sim {
             ..Default::default()
         };
         let total_mass = robot.total_mass();
+        let parents: Vec<Option<usize>> = robot.links.iter().map(|l| l.parent).collect();
+        let robot_links = robot.links.len();
         let mut sim = Sim {
             gravity: RVec::new(
                 cfg.gravity[0] as f32,
@@ -508,6 +518,10 @@ impl Sim {
             collider_link,
             ground_collider,
             ground_links: Vec::new(),
+            feet: (0..robot_links)
+                .filter(|&i| !parents.contains(&Some(i)))
+                .collect(),
+            phase: Phase::Flight,
             ground_impulse: 0.0,
             root_dofs,
             total_mass,
@@ -651,6 +665,13 @@ impl Sim {
     /// ascending; empty without a ground).
     pub fn ground_links(&self) -> &[usize] {
         &self.ground_links
+    }
+
+    /// The phase of an episode with a ground (None without one): flight until the
+    /// first ground contact, then landing, at rest while every foot is on the ground
+    /// and the trunk still.
+    pub fn phase(&self) -> Option<Phase> {
+        self.ground_collider.map(|_| self.phase)
     }
 
     /// Mass, centre of mass, inertia and velocity of every link (a merged link moves
@@ -839,6 +860,7 @@ impl Sim {
     /// the state with [`Sim::frame`]. Fails on a physics blow-up.
     pub fn step(&mut self, targets: &[f64; NUM_JOINTS]) -> Result<()> {
         self.set_targets(targets)?;
+        let trunk_before = self.link_pose(0).0;
         self.contacts.clear();
         self.ground_links.clear();
         self.ground_impulse = 0.0;
@@ -877,6 +899,9 @@ impl Sim {
         self.t += 1.0 / self.cfg.control_hz;
         self.steps += 1;
         self.contacts.sort_by_key(|c| c.links);
+        if self.ground_collider.is_some() {
+            self.update_phase(trunk_before);
+        }
         self.check_finite()
     }
 
@@ -1171,7 +1196,25 @@ impl Sim {
         out
     }
 
-    /// Adds the links touching the ground (a contact point at or below zero distance,
+    /// The phase after a control step that started with the trunk's origin at
+    /// `trunk_before`.
+    fn update_phase(&mut self, trunk_before: Vector3<f64>) {
+        if self.phase == Phase::Flight && self.ground_links.is_empty() {
+            return;
+        }
+        let speed = (self.link_pose(0).0 - trunk_before).norm() * self.cfg.control_hz;
+        let standing = self
+            .feet
+            .iter()
+            .all(|f| self.ground_links.binary_search(f).is_ok());
+        self.phase = if standing && speed < REST_SPEED_MPS {
+            Phase::Rest
+        } else {
+            Phase::Landing
+        };
+    }
+
+    /// Adds the links touching the ground (a contact point within [`GROUND_TOUCH_M`],
     /// or one that pushed) and the ground's normal impulse in this physics step to the
     /// control step's report; whether the ground acted on the robot.
     fn note_ground_contacts(&mut self) -> bool {
@@ -1193,7 +1236,7 @@ impl Sim {
                 || pair
                     .manifolds()
                     .iter()
-                    .any(|m| m.points.iter().any(|p| p.dist <= 0.0));
+                    .any(|m| m.points.iter().any(|p| f64::from(p.dist) <= GROUND_TOUCH_M));
             self.ground_impulse += impulse;
             acted |= impulse > 0.0;
             if touching {
@@ -1377,6 +1420,7 @@ impl Sim {
             angular_momentum: m.angular.into(),
             angular_momentum_scale: m.angular_scale,
             ground: self.ground_collider.map(|_| GroundContact {
+                phase: self.phase,
                 links: self.ground_links.clone(),
                 force_n: self.ground_impulse * self.cfg.control_hz,
             }),
