@@ -5,7 +5,7 @@ mod common;
 use std::path::PathBuf;
 use std::process::Command;
 
-use common::{astrodog, repo};
+use common::{astrodog, cli_trajectory, repo};
 
 fn tmp(name: &str) -> PathBuf {
     common::tmp_in("cli", name)
@@ -39,18 +39,16 @@ fn fails_with(args: &[&str], needle: &str) {
 #[test]
 fn run_writes_the_trajectory_contract() {
     let out = tmp("pitch.json");
-    let o = astrodog(&[
-        "run",
-        "--scenario",
-        "tests/scenarios/cat_righting.toml",
-        "--script",
-        "tests/scenarios/scripts/cat_righting.toml",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let v = cli_trajectory(
+        &[
+            "run",
+            "--scenario",
+            "tests/scenarios/cat_righting.toml",
+            "--script",
+            "tests/scenarios/scripts/cat_righting.toml",
+        ],
+        &out,
+    );
     assert_eq!(v["format"], "astrodog-trajectory/1");
     assert_eq!(v["control_hz"], 240.0);
     let names: Vec<&str> = v["joint_names"]

@@ -6,7 +6,7 @@
 mod common;
 
 use astrodog_sim::{Frame, Robot, Scenario, Sim};
-use common::{astrodog, robot};
+use common::{astrodog, cli_trajectory, robot};
 use nalgebra::Vector3;
 
 /// Height of the trunk's origin above the feet's lowest points, level, in the nominal pose.
@@ -206,20 +206,7 @@ fn a_trajectory_names_the_links_on_the_ground_and_bad_ground_is_refused() {
     let sc = tmp("landing.toml");
     std::fs::write(&sc, &text).unwrap();
     let out = tmp("landing.json");
-    let run = astrodog(&[
-        "run",
-        "--scenario",
-        sc.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
-    let json: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let json = cli_trajectory(&["run", "--scenario", sc.to_str().unwrap()], &out);
     let frames = json["frames"].as_array().unwrap();
     let on_ground: Vec<&str> = frames.last().unwrap()["ground_contacts"]
         .as_array()
@@ -260,16 +247,7 @@ fn a_trajectory_names_the_links_on_the_ground_and_bad_ground_is_refused() {
     );
     // a scenario without a ground writes no ground fields
     let free = tmp("free.json");
-    let run = astrodog(&[
-        "run",
-        "--scenario",
-        "tests/scenarios/pitch.toml",
-        "--out",
-        free.to_str().unwrap(),
-    ]);
-    assert!(run.status.success());
-    let json: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&free).unwrap()).unwrap();
+    let json = cli_trajectory(&["run", "--scenario", "tests/scenarios/pitch.toml"], &free);
     assert!(json["frames"][0].get("ground_contacts").is_none());
 }
 

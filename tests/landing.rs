@@ -11,7 +11,7 @@ use astrodog_env::{
 };
 use astrodog_sim::{Fidelity, Phase, Scenario, Script, Sim};
 use astrodog_train::PolicyController;
-use common::{astrodog, repo, robot, tmp_in};
+use common::{astrodog, cli_trajectory, repo, robot, tmp_in};
 use rayon::prelude::*;
 
 /// A drop from the landing stance, `gap_m` above level ground, at `down_mps`.
@@ -137,22 +137,7 @@ fn run_and_eval_report_the_touchdown() {
     let sc = repo("tests/scenarios/eval/landing/landing_s0_000.toml");
     let sc = sc.to_str().unwrap();
     let out = tmp_in("landing", "run.json");
-    let run = astrodog(&[
-        "run",
-        "--scenario",
-        sc,
-        "--policy",
-        "landing",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
-    let file: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let file = cli_trajectory(&["run", "--scenario", sc, "--policy", "landing"], &out);
     let t = &file["summary"]["touchdown"];
     assert_eq!(t["landed"], true, "{t}");
     let frames = file["frames"].as_array().unwrap();

@@ -25,6 +25,21 @@ pub fn astrodog(args: &[&str]) -> std::process::Output {
     astrodog_env(args, &[])
 }
 
+/// Runs the CLI with `args` and `--out out` (a `run` that writes a trajectory file),
+/// asserts it succeeded, and returns the file's JSON.
+pub fn cli_trajectory(args: &[&str], out: &Path) -> serde_json::Value {
+    let mut all = args.to_vec();
+    all.extend(["--out", out.to_str().expect("a UTF-8 path")]);
+    let run = astrodog(&all);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    serde_json::from_str(&std::fs::read_to_string(out).expect("the trajectory file"))
+        .expect("trajectory JSON")
+}
+
 /// A path in this test process's own temporary folder `astrodog-<what>-<pid>`.
 pub fn tmp_in(what: &str, name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("astrodog-{what}-{}", std::process::id()));

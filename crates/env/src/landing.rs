@@ -1,7 +1,9 @@
 //! The steered landing: in a flight's last seconds, the joints move the legs into the
-//! landing stance ([`stance_pose`]: each foot under its hip, ready for the ground) while
-//! they turn the trunk onto the attitude from which, legs still, the tumble carries it
-//! to the goal at the landing; in the last second they are still.
+//! landing pose while they turn the trunk onto the attitude from which, legs still, the
+//! tumble carries it to the goal at the landing; in the last second they are still. The
+//! landing pose is the stance ([`stance_pose`]: each foot under its hip) when the
+//! scenario has a ground to land on, else the nominal pose (legs clear of each other),
+//! as the flight policies were trained.
 //!
 //! Free flight conserves the angular momentum `L` (world frame). With the trunk's body
 //! rate `w`, joint angles `q` and speeds `qd`, `L = R (I_c(q) w + H(q) qd)`
@@ -28,11 +30,11 @@ const MOMENTUM_TAU_S: f64 = 0.25;
 const CORRECT_TAU_S: f64 = 0.4;
 /// The largest trunk rate (rad/s) a correction asks of the legs.
 const MAX_CORRECTION_RADPS: f64 = 0.35;
-/// Rate (1/s) at which the null-space motion pulls the legs to the stance.
+/// Rate (1/s) at which the null-space motion pulls the legs to the landing pose.
 const POSE_GAIN: f64 = 2.0;
 /// The fastest joint speed (rad/s) the steering commands.
 const MAX_JOINT_SPEED: f64 = 4.0;
-/// How far (rad) a correction takes a joint from the stance.
+/// How far (rad) a correction takes a joint from the landing pose.
 const EXCURSION_RAD: f64 = 0.4;
 /// Runge-Kutta steps of the landing prediction.
 const PREDICT_STEPS: usize = 8;
@@ -42,7 +44,7 @@ const PREDICT_STEPS: usize = 8;
 pub struct Steering {
     robot: Robot,
     goal: Goal,
-    /// The pose the legs settle into: the landing stance.
+    /// The pose the legs settle into.
     pose: [f64; NUM_JOINTS],
     inertia_pose_inv: Matrix3<f64>,
     /// The drive's `kd / kp` (s): how far a PD target leads a joint moving at speed.
@@ -52,14 +54,14 @@ pub struct Steering {
     /// The joint reference the targets follow, from the first call's joint angles.
     reference: Option<[f64; NUM_JOINTS]>,
     last: [f64; NUM_JOINTS],
-    /// Whether the legs have reached the stance.
+    /// Whether the legs have reached the landing pose.
     settled: bool,
 }
 
 impl Steering {
-    /// A steering law for a robot, a goal and a drive of gains `kp`, `kd`.
-    pub fn new(robot: &Robot, goal: Goal, kp: f64, kd: f64) -> Self {
-        let pose = stance_pose();
+    /// A steering law for a robot, a goal, a drive of gains `kp`, `kd` and the pose
+    /// the legs settle into.
+    pub fn new(robot: &Robot, goal: Goal, kp: f64, kd: f64, pose: [f64; NUM_JOINTS]) -> Self {
         let (ic, _) = centroidal_map(robot, &pose);
         Self {
             inertia_pose_inv: ic.try_inverse().unwrap_or_else(Matrix3::identity),
@@ -74,21 +76,28 @@ impl Steering {
         }
     }
 
-    /// The steering of a scenario's episode: its goal, and the nominal drive (the
-    /// controller's model is not told of a `[perturb]` drive error).
+    /// The steering of a scenario's episode: its goal, the nominal drive (the
+    /// controller's model is not told of a `[perturb]` drive error), and the stance on
+    /// a ground, else the nominal pose.
     pub fn for_scenario(robot: &Robot, scenario: &Scenario) -> Self {
         let (cfg, p) = (scenario.sim_config(None), &scenario.perturb);
+        let pose = if scenario.ground.is_some() {
+            stance_pose()
+        } else {
+            robot.nominal_pose()
+        };
         Self::new(
             robot,
             scenario.goal(),
             cfg.kp / p.kp_scale,
             cfg.kd / p.kd_scale,
+            pose,
         )
     }
 
     /// The attitude the trunk reaches at the landing, `t` seconds on, if the legs hold
-    /// the stance from now: the torque-free motion of a rigid body of the nominal robot's
-    /// inertia in the stance with momentum `l` (world frame), integrated with classical Runge-Kutta.
+    /// the landing pose from now: the torque-free motion of a rigid body of the nominal
+    /// robot's inertia in that pose with momentum `l` (world frame), integrated with classical Runge-Kutta.
     pub fn predict(&self, q: UnitQuaternion<f64>, l: &Vector3<f64>, t: f64) -> UnitQuaternion<f64> {
         let deriv = |x: &nalgebra::Quaternion<f64>| {
             let r = UnitQuaternion::from_quaternion(*x);
@@ -153,7 +162,7 @@ impl Steering {
         let mut cmd = if self.settled {
             pinv * wc + null * pose * POSE_GAIN
         } else {
-            // first into the stance, in a straight line at a bounded speed
+            // first into the landing pose, in a straight line at a bounded speed
             self.settled = pose.amax() <= MAX_JOINT_SPEED * dt;
             pose / dt
         };
@@ -232,7 +241,7 @@ mod tests {
             "[initial]\nattitude_deg = [40.0, 20.0, -10.0]\nbody_rate_dps = [6.0, -6.0, 4.0]\n",
         );
         let goal = sc.goal();
-        let st = Steering::new(&robot, goal, 1.0, 0.1);
+        let st = Steering::new(&robot, goal, 1.0, 0.1, stance_pose());
         // the legs still in the stance the prediction assumes
         let still = stance_pose();
         let mut sim = Sim::new(

@@ -50,8 +50,8 @@ pub enum HoldPose {
     Last,
     /// The nominal pose (the middle of every joint's range: legs under the body).
     Nominal,
-    /// The steered landing ([`Steering`]): the legs move into the landing stance
-    /// ([`crate::touchdown::STANCE`]) while
+    /// The steered landing ([`Steering`]): the legs move into the landing pose (the
+    /// stance [`crate::touchdown::STANCE`] on a ground, else the nominal pose) while
     /// they turn the trunk onto its landing attitude, then hold still for the last
     /// [`crate::landing::STILL_S`].
     Steer,
