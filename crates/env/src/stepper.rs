@@ -189,10 +189,7 @@ impl Stepper {
             .iter()
             .filter_map(|n| sim.robot().link_index(n))
             .collect();
-        let landing_s = match predicted_touchdown_s(&sim, &scenario) {
-            Some(t) if scenario.ground.is_some() => t,
-            _ => scenario.duration_s,
-        };
+        let landing_s = predicted_touchdown_s(&sim, &scenario).unwrap_or(scenario.duration_s);
         Self {
             landing_s,
             landing: scenario.ground.is_some().then(CompliantLanding::default),

@@ -8,7 +8,7 @@
 //! joints are ([`CompliantLanding`]), which keeps the drive's full damping and only a
 //! fraction of its stiffness.
 
-use astrodog_sim::{attitude::Goal, Frame, Robot, Scenario, Sim, NUM_JOINTS};
+use astrodog_sim::{attitude::Goal, Frame, Phase, Robot, Scenario, Sim, NUM_JOINTS};
 use nalgebra::Vector3;
 use serde::Serialize;
 
@@ -128,8 +128,12 @@ impl TouchdownMeter {
         };
         c.body_contact_steps += usize::from(links.iter().any(|i| self.body.contains(i)));
         c.self_collision_steps += usize::from(!frame.self_collisions.is_empty());
-        let standing = self.feet.iter().all(|i| links.contains(i));
-        if standing && v.norm() < REST_SPEED_MPS {
+        // at rest as the simulator's phase says (all feet down, trunk still)
+        if frame
+            .ground
+            .as_ref()
+            .is_some_and(|g| g.phase == Phase::Rest)
+        {
             self.rest_since.get_or_insert(frame.t);
         } else {
             self.rest_since = None;

@@ -860,7 +860,8 @@ impl Sim {
     /// the state with [`Sim::frame`]. Fails on a physics blow-up.
     pub fn step(&mut self, targets: &[f64; NUM_JOINTS]) -> Result<()> {
         self.set_targets(targets)?;
-        let trunk_before = self.link_pose(0).0;
+        // the phase on a ground needs the trunk's displacement over the control step
+        let trunk_before = self.ground_collider.map(|_| self.link_pose(0).0);
         self.contacts.clear();
         self.ground_links.clear();
         self.ground_impulse = 0.0;
@@ -899,8 +900,8 @@ impl Sim {
         self.t += 1.0 / self.cfg.control_hz;
         self.steps += 1;
         self.contacts.sort_by_key(|c| c.links);
-        if self.ground_collider.is_some() {
-            self.update_phase(trunk_before);
+        if let Some(p) = trunk_before {
+            self.update_phase(p);
         }
         self.check_finite()
     }
