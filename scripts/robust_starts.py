@@ -37,6 +37,26 @@ def euler_deg(q):
     return [round(math.degrees(v), 2) for v in (roll, pitch, yaw)]
 
 
+def realistic_perturb(rng):
+    """A `[perturb]` table drawn at the realistic level (the module's docstring)."""
+    u = lambda lo, hi: round(rng.uniform(lo, hi), 4)
+    latency_steps = rng.randint(0, 5)
+    bias = [u(-2.0, 2.0) for _ in range(3)]
+    return f"""[perturb]
+latency_s = {latency_steps / 240.0:.6f}
+attitude_noise_deg = 2.0
+attitude_bias_deg = {bias}
+joint_noise_rad = 0.005
+joint_speed_noise_radps = 0.05
+kp_scale = {u(0.8, 1.2)}
+kd_scale = {u(0.8, 1.2)}
+mass_scale = {u(0.8, 1.2)}
+inertia_scale = {u(0.8, 1.2)}
+payload_kg = {u(0.0, 1.0)}
+seed = {rng.randrange(1 << 32)}
+"""
+
+
 def main():
     if len(sys.argv) != 4:
         sys.exit(__doc__)
@@ -52,9 +72,7 @@ def main():
             # a slope: tilt up to 30 deg toward a random direction
             tilt, heading = rng.uniform(0.0, 30.0), rng.uniform(0.0, 2 * math.pi)
             target = [round(tilt * math.sin(heading), 2), round(tilt * math.cos(heading), 2), 0.0]
-        u = lambda lo, hi: round(rng.uniform(lo, hi), 4)
-        latency_steps = rng.randint(0, 5)
-        bias = [u(-2.0, 2.0) for _ in range(3)]
+        perturb = realistic_perturb(rng)
         (out / f"robust_s{seed}_{i:03}.toml").write_text(
             f"""# Perturbed takeoff {i} of seed {seed} (scripts/robust_starts.py): any start, tumbling,
 # to a landing attitude with any heading, under the realistic level; within 10 deg at 8 s.
@@ -74,19 +92,7 @@ free_yaw = true
 [success]
 tolerance_deg = 10.0
 
-[perturb]
-latency_s = {latency_steps / 240.0:.6f}
-attitude_noise_deg = 2.0
-attitude_bias_deg = {bias}
-joint_noise_rad = 0.005
-joint_speed_noise_radps = 0.05
-kp_scale = {u(0.8, 1.2)}
-kd_scale = {u(0.8, 1.2)}
-mass_scale = {u(0.8, 1.2)}
-inertia_scale = {u(0.8, 1.2)}
-payload_kg = {u(0.0, 1.0)}
-seed = {rng.randrange(1 << 32)}
-"""
+{perturb}"""
         )
 
 

@@ -117,6 +117,64 @@ struct Aggregate {
     worst_rebound_fraction: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     worst_rest_after_s: Option<Option<f64>>,
+    /// Over the episodes of scenarios with a ground: the share whose attitude error at
+    /// the first contact was within the success tolerance on every axis.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    contact_within_tolerance_rate: Option<f64>,
+    /// Over the hops (scenarios with a `[hop]`): the median absolute error of the
+    /// flight time (s), the median and largest distance from the commanded touchdown
+    /// (m), and the median and largest tumble at liftoff (deg/s, largest axis).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    hops: Option<HopAggregate>,
+}
+
+/// What the hops of an eval set did, against what was commanded.
+#[derive(Serialize)]
+struct HopAggregate {
+    took_off_rate: f64,
+    median_flight_error_s: f64,
+    median_distance_error_m: f64,
+    worst_distance_error_m: f64,
+    median_tumble_dps: f64,
+    worst_tumble_dps: f64,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(f64::total_cmp);
+    let m = v.len() / 2;
+    if v.len() % 2 == 1 {
+        v[m]
+    } else {
+        0.5 * (v[m - 1] + v[m])
+    }
+}
+
+fn hop_aggregate(hops: &[&astrodog_env::HopSummary]) -> Option<HopAggregate> {
+    if hops.is_empty() {
+        return None;
+    }
+    let flown: Vec<_> = hops.iter().filter(|h| h.takeoff_s.is_some()).collect();
+    let tumble: Vec<f64> = flown
+        .iter()
+        .map(|h| h.tumble_dps.iter().map(|x| x.abs()).fold(0.0, f64::max))
+        .collect();
+    let dist: Vec<f64> = flown.iter().filter_map(|h| h.distance_error_m).collect();
+    Some(HopAggregate {
+        took_off_rate: flown.len() as f64 / hops.len() as f64,
+        median_flight_error_s: median(
+            flown
+                .iter()
+                .filter_map(|h| h.flight_s.map(|f| (f - h.commanded_flight_s).abs()))
+                .collect(),
+        ),
+        median_distance_error_m: median(dist.clone()),
+        worst_distance_error_m: dist.iter().copied().fold(0.0, f64::max),
+        median_tumble_dps: median(tumble.clone()),
+        worst_tumble_dps: tumble.iter().copied().fold(0.0, f64::max),
+    })
 }
 
 #[derive(Serialize)]
@@ -232,15 +290,7 @@ fn aggregate(episodes: &[(&Scenario, &EpisodeSummary)]) -> Aggregate {
             )
         })
         .collect();
-    let mut speeds: Vec<f64> = episodes.iter().map(|e| e.1.joint_speed_rms_end).collect();
-    speeds.sort_by(f64::total_cmp);
-    let median = if speeds.is_empty() {
-        0.0
-    } else if speeds.len() % 2 == 1 {
-        speeds[speeds.len() / 2]
-    } else {
-        0.5 * (speeds[speeds.len() / 2 - 1] + speeds[speeds.len() / 2])
-    };
+    let speeds: Vec<f64> = episodes.iter().map(|e| e.1.joint_speed_rms_end).collect();
     let grounded: Vec<_> = episodes.iter().filter(|e| e.0.ground.is_some()).collect();
     let touched: Vec<_> = grounded
         .iter()
@@ -266,7 +316,7 @@ fn aggregate(episodes: &[(&Scenario, &EpisodeSummary)]) -> Aggregate {
             .fold(0.0, f64::max),
         mean_work_j: episodes.iter().map(|e| e.1.work_j).sum::<f64>() / n,
         mean_joint_speed_rms_end: speeds.iter().sum::<f64>() / n,
-        median_joint_speed_rms_end: median,
+        median_joint_speed_rms_end: median(speeds.clone()),
         mean_torque_rms_end: episodes.iter().map(|e| e.1.torque_rms_end).sum::<f64>() / n,
         self_collision_frame_fraction: collisions as f64 / frames.max(1) as f64,
         landed_rate: (!grounded.is_empty()).then(|| landed as f64 / grounded.len() as f64),
@@ -282,6 +332,27 @@ fn aggregate(episodes: &[(&Scenario, &EpisodeSummary)]) -> Aggregate {
                 .map(|t| t.rest_after_s)
                 .try_fold(0.0, |w: f64, r| r.map(|r| w.max(r)))
         }),
+        contact_within_tolerance_rate: (!grounded.is_empty()).then(|| {
+            grounded
+                .iter()
+                .filter(|e| {
+                    let tol =
+                        e.0.success
+                            .as_ref()
+                            .map_or(f64::INFINITY, |s| s.tolerance_deg);
+                    e.1.touchdown
+                        .as_ref()
+                        .is_some_and(|t| t.error_at_contact_deg.iter().all(|x| x.abs() <= tol))
+                })
+                .count() as f64
+                / grounded.len() as f64
+        }),
+        hops: hop_aggregate(
+            &episodes
+                .iter()
+                .filter_map(|e| e.1.hop.as_ref())
+                .collect::<Vec<_>>(),
+        ),
     }
 }
 
@@ -434,6 +505,23 @@ pub fn eval_cmd(args: EvalArgs, robot: Robot) -> Result<()> {
                 Some(None) => "some never came to rest".to_string(),
                 None => "none touched the ground".to_string(),
             }
+        );
+    }
+    if let Some(rate) = a.contact_within_tolerance_rate {
+        println!(
+            "attitude at the first contact within tolerance: {:.1}%",
+            rate * 100.0
+        );
+    }
+    if let Some(h) = &a.hops {
+        println!(
+            "hops: {:.1}% took off; flight time off by {:.2} s, touchdown {:.2} m from the commanded one (median; at worst {:.2} m); tumble at liftoff {:.1} deg/s (median; at worst {:.1})",
+            h.took_off_rate * 100.0,
+            h.median_flight_error_s,
+            h.median_distance_error_m,
+            h.worst_distance_error_m,
+            h.median_tumble_dps,
+            h.worst_tumble_dps
         );
     }
     Ok(())

@@ -10,6 +10,7 @@ mod mdp;
 mod reward;
 mod runner;
 mod stepper;
+pub mod takeoff;
 pub mod touchdown;
 mod trajectory;
 
@@ -24,6 +25,7 @@ pub use runner::{
     LANDING_MAX_JOINT_SPEED_RMS, LANDING_WINDOW_S,
 };
 pub use stepper::{decides_at, hold_start, steers_at, Hold, HoldPose, Sensed, Stepper, FEET};
+pub use takeoff::{HopMeter, HopSummary, Takeoff};
 pub use touchdown::{CompliantLanding, TouchdownMeter, TouchdownSummary};
 pub use trajectory::{TrajectoryFile, TrajectoryWriter};
 

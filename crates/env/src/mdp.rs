@@ -915,6 +915,7 @@ mod tests {
             attitude: UnitQuaternion::identity(),
             body_rate: nalgebra::Vector3::new(0.1, -0.2, 0.3),
             touching_ground: false,
+            com_velocity: None,
         };
         let goal = Goal::from_euler([0.0; 3], false);
         let previous: [f32; NUM_JOINTS] = std::array::from_fn(|k| k as f32 * 0.25 - 1.0);

@@ -8,6 +8,7 @@ use serde::Serialize;
 use crate::controller::Controller;
 use crate::reward::{attitude_error, RewardConfig};
 use crate::stepper::{below_trunk, Stepper, FEET};
+use crate::takeoff::{HopMeter, HopSummary};
 use crate::touchdown::{TouchdownMeter, TouchdownSummary};
 
 /// One control step as the sinks see it: the frame and its reward terms.
@@ -69,6 +70,9 @@ pub struct EpisodeSummary {
     /// How the landing went, in a scenario with a ground whose robot touched it.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub touchdown: Option<TouchdownSummary>,
+    /// A hop's takeoff and flight against what was commanded (scenarios with a `[hop]`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub hop: Option<HopSummary>,
 }
 
 /// Over how long the end of an episode is judged for landing (s).
@@ -164,6 +168,7 @@ pub struct EpisodeMeter {
     window: (usize, f64, f64, usize),
     feet_under: usize,
     touchdown: Option<TouchdownMeter>,
+    hop: Option<HopMeter>,
 }
 
 impl EpisodeMeter {
@@ -192,6 +197,7 @@ impl EpisodeMeter {
             window: (0, 0.0, 0.0, 0),
             feet_under: 0,
             touchdown: TouchdownMeter::new(sc, robot),
+            hop: HopMeter::new(sc, robot),
         }
     }
 
@@ -248,6 +254,9 @@ impl EpisodeMeter {
         if let Some(t) = self.touchdown.as_mut() {
             t.add(frame);
         }
+        if let Some(h) = self.hop.as_mut() {
+            h.add(frame);
+        }
     }
 
     /// The summary of the frames added, for the controller described.
@@ -290,6 +299,7 @@ impl EpisodeMeter {
             feet_under_trunk_end: self.feet_under,
             landing_ready,
             touchdown: self.touchdown.as_ref().and_then(TouchdownMeter::summary),
+            hop: self.hop.as_ref().map(HopMeter::summary),
         }
     }
 }

@@ -15,10 +15,10 @@ use serde::{Deserialize, Serialize};
 use crate::controller::Controller;
 use crate::landing::Steering;
 use crate::reward::{RewardConfig, RewardInput, RewardState, RewardTerms};
+use crate::takeoff::Takeoff;
 use crate::touchdown::{predicted_touchdown_s, CompliantLanding};
 
-/// The names of the four feet, FL, FR, RL, RR.
-pub const FEET: [&str; 4] = ["FL_foot", "FR_foot", "RL_foot", "RR_foot"];
+pub use astrodog_sim::hop::FEET;
 
 /// The state as the controller's sensors report it at a decision.
 #[derive(Clone, Debug, PartialEq)]
@@ -39,6 +39,10 @@ pub struct Sensed {
     /// Whether any link touched the ground in the last control step (a contact sensor;
     /// always false in free flight).
     pub touching_ground: bool,
+    /// The centre of mass's velocity (m/s, world) as leg odometry and the IMU estimate
+    /// it, in a scenario with a ground (the simulator's own; None in free flight, where
+    /// no controller needs it).
+    pub com_velocity: Option<Vector3<f64>>,
 }
 
 /// What the drive holds in the landing hold.
@@ -170,6 +174,14 @@ pub struct Stepper {
     landing_s: f64,
     /// What drives the joints from the first ground contact on.
     landing: Option<CompliantLanding>,
+    /// A hop's push-off: drives the joints while the robot stands (its stance).
+    takeoff: Option<Takeoff>,
+    /// The flight controller's landing hold.
+    hold: Hold,
+    /// Whether the last control step ended in the stance.
+    standing: bool,
+    /// How far a leg reaches (m; computed for a hop only).
+    reach: f64,
 }
 
 impl Stepper {
@@ -189,8 +201,21 @@ impl Stepper {
             .iter()
             .filter_map(|n| sim.robot().link_index(n))
             .collect();
-        let landing_s = predicted_touchdown_s(&sim, &scenario).unwrap_or(scenario.duration_s);
+        let takeoff = Takeoff::for_scenario(&scenario, sim.robot());
+        // a hop lands a flight time after its push, which lasts about v / a
+        let landing_s = match takeoff.as_ref().map(Takeoff::plan) {
+            Some(p) => p.velocity.norm() / p.accel_mps2 + p.flight_s,
+            None => predicted_touchdown_s(&sim, &scenario).unwrap_or(scenario.duration_s),
+        };
         Self {
+            standing: sim.phase() == Some(Phase::Stance),
+            reach: if takeoff.is_some() {
+                astrodog_sim::hop::leg_reach(sim.robot())
+            } else {
+                0.0
+            },
+            takeoff,
+            hold: Hold::default(),
             landing_s,
             landing: scenario.ground.is_some().then(CompliantLanding::default),
             latency: p.latency_steps(scenario.control_hz),
@@ -230,6 +255,7 @@ impl Stepper {
             Self::new(sim, scenario, reward, controller.decimation()).holding(controller.hold());
         if controller.drives_landing() {
             s.landing = None;
+            s.takeoff = None;
         }
         s
     }
@@ -237,6 +263,14 @@ impl Stepper {
     /// The landing hold: in the last `hold.seconds` of the scenario no new decision is
     /// made and the drive holds `hold.pose` (0 s: no hold).
     pub fn holding(mut self, hold: Hold) -> Self {
+        self.hold = hold;
+        self.plan_hold();
+        self
+    }
+
+    /// Times the landing hold by the landing (`landing_s`).
+    fn plan_hold(&mut self) {
+        let hold = self.hold;
         self.hold_from = hold_start(
             (self.landing_s * self.scenario.control_hz).round() as usize,
             self.scenario.control_hz,
@@ -245,7 +279,6 @@ impl Stepper {
         self.hold_targets = hold.pose.targets(self.sim.robot());
         self.steering = (hold.pose == HoldPose::Steer && self.hold_from != usize::MAX)
             .then(|| Steering::for_scenario(self.sim.robot(), &self.scenario));
-        self
     }
 
     /// The simulator.
@@ -325,6 +358,11 @@ impl Stepper {
                 attitude: att,
                 body_rate,
                 touching_ground: !self.sim.ground_links().is_empty(),
+                com_velocity: self
+                    .scenario
+                    .ground
+                    .is_some()
+                    .then(|| self.sim.momentum().com_velocity),
             };
             self.sensed = Some((self.tick, s));
         }
@@ -344,6 +382,31 @@ impl Stepper {
     /// One control step with a controller: it decides when a decision is due, from
     /// what it senses.
     pub fn control_step(&mut self, controller: &mut dyn Controller) -> Result<RewardTerms> {
+        let phase = self.sim.phase();
+        let t = self.sim.time();
+        let pushing = phase == Some(Phase::Stance)
+            || (phase == Some(Phase::Flight)
+                && self
+                    .takeoff
+                    .as_ref()
+                    .is_some_and(|p| p.drives_at(t) || !self.clear_of_ground()));
+        if phase != Some(Phase::Stance) && std::mem::take(&mut self.standing) {
+            // liftoff: the flight now has a predicted end, which the hold is timed by
+            self.landing_s = t + predicted_touchdown_s(&self.sim, &self.scenario)
+                .unwrap_or(self.scenario.duration_s - t);
+            self.plan_hold();
+        }
+        if pushing {
+            // a hop's push-off decides every control step while the robot stands, and
+            // tucks the legs in after the liftoff
+            if let Some(mut push) = self.takeoff.take() {
+                let s = self.sensed().clone();
+                let t = push.targets(&s);
+                self.decide(t);
+                self.takeoff = Some(push);
+                return self.advance();
+            }
+        }
         if !self.flying() {
             // on the ground the landing law decides, every control step
             if let Some(mut law) = self.landing.take() {
@@ -420,6 +483,19 @@ impl Stepper {
     /// start on a scenario's ground, else the scenario's end.
     pub fn landing_s(&self) -> f64 {
         self.landing_s
+    }
+
+    /// Whether no leg can reach the ground: every thigh joint further from it than a
+    /// leg reaches ([`astrodog_sim::hop::leg_reach`]); true without a ground.
+    fn clear_of_ground(&self) -> bool {
+        let Some(g) = self.scenario.ground.as_ref() else {
+            return true;
+        };
+        let robot = self.sim.robot();
+        (0..4).all(|i| {
+            astrodog_sim::hop::thigh_index(robot, i)
+                .is_none_or(|k| g.height_of(&self.sim.link_pose(k).0) > self.reach)
+        })
     }
 
     /// Whether the robot has not touched the ground yet (always, without a ground).

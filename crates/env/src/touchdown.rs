@@ -16,6 +16,7 @@ use crate::controller::Controller;
 use crate::reward::attitude_error;
 use crate::stepper::{Sensed, FEET};
 
+pub use astrodog_sim::hop::{stance_pose, STANCE};
 pub use astrodog_sim::REST_SPEED_MPS;
 /// Largest speed away from the ground after the first contact, as a fraction of the
 /// speed towards it at the contact.
@@ -94,6 +95,15 @@ impl TouchdownMeter {
 
     /// Adds the next frame.
     pub fn add(&mut self, frame: &Frame) {
+        if frame
+            .ground
+            .as_ref()
+            .is_some_and(|g| g.phase == Phase::Stance)
+        {
+            // a hop's push-off: the landing is the contact after its flight
+            self.prev = None;
+            return;
+        }
         let p = Vector3::from(frame.base_pos);
         let v = match self.prev {
             Some((t0, p0)) if frame.t > t0 => (p - p0) / (frame.t - t0),
@@ -153,21 +163,6 @@ impl TouchdownMeter {
     }
 }
 
-/// The A1's standing pose for a landing: each foot straight under its hip, 0.2 m below
-/// it (the thigh and the calf, both 0.2 m, and the hip-to-foot line make an equilateral
-/// triangle), about the height of the flight's nominal pose, so standing up from a
-/// landing in the nominal pose neither lifts nor lowers the trunk much.
-pub const STANCE: [f64; 3] = [
-    0.0,
-    std::f64::consts::FRAC_PI_3,
-    -2.0 * std::f64::consts::FRAC_PI_3,
-];
-
-/// [`STANCE`] for all four legs, in the canonical joint order.
-pub fn stance_pose() -> [f64; NUM_JOINTS] {
-    std::array::from_fn(|k| STANCE[k % 3])
-}
-
 /// When the robot in `sim`, flying free in the scenario's gravity from its state now,
 /// touches down on the scenario's ground (s from now): the ballistic time at which its
 /// centre of mass comes down to the height it has standing in the stance. Zero if it
@@ -211,7 +206,7 @@ pub struct CompliantLanding {
 }
 
 /// The landing law's default stiffness, a fraction of the drive's.
-pub const LANDING_STIFFNESS: f64 = 0.1;
+pub const LANDING_STIFFNESS: f64 = 0.05;
 
 impl CompliantLanding {
     /// The law with a stiffness (fraction of the drive's, in (0, 1]).

@@ -1053,6 +1053,7 @@ fn sensed_of(
         body_rate: rate.into(),
         // the flight has no ground
         touching_ground: false,
+        com_velocity: None,
     })
 }
 

@@ -20,7 +20,9 @@ pub struct SelfContact {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Phase {
-    /// Before the first ground contact.
+    /// A hop's push-off: standing on the ground from the start until no link touches it.
+    Stance,
+    /// In the air, before the first ground contact (after a hop's liftoff).
     #[default]
     Flight,
     /// From the first ground contact on, while not at rest.
@@ -37,6 +39,7 @@ impl Phase {
     /// The name files carry.
     pub fn name(&self) -> &'static str {
         match self {
+            Phase::Stance => "stance",
             Phase::Flight => "flight",
             Phase::Landing => "landing",
             Phase::Rest => "rest",
@@ -45,7 +48,7 @@ impl Phase {
 
     /// The phase of a name files carry (None for a name that is not one).
     pub fn from_name(name: &str) -> Option<Self> {
-        [Phase::Flight, Phase::Landing, Phase::Rest]
+        [Phase::Stance, Phase::Flight, Phase::Landing, Phase::Rest]
             .into_iter()
             .find(|p| p.name() == name)
     }

@@ -15,6 +15,7 @@ mod config;
 mod error;
 mod frame;
 mod ground;
+pub mod hop;
 mod perturb;
 pub mod reference;
 mod robot;
@@ -29,6 +30,7 @@ pub use frame::{
     TRAJECTORY_FORMAT,
 };
 pub use ground::Ground;
+pub use hop::{Hop, TakeoffPlan};
 pub use perturb::Perturbation;
 pub use robot::{
     Geometry, Inertial, JointLimits, Link, LinkJoint, Pose, Robot, Shape, JOINT_NAMES, NUM_JOINTS,
@@ -40,12 +42,44 @@ pub use sim::{InitialState, Momentum, Sim};
 impl Scenario {
     /// The initial state of this scenario for a robot.
     pub fn initial_state(&self, robot: &Robot) -> Result<InitialState> {
+        if let Some(plan) = self.takeoff_plan(robot)? {
+            return Ok(InitialState {
+                attitude_rpy: attitude::to_euler(&plan.attitude),
+                body_rate: [0.0; 3],
+                joints: plan.start_pose,
+                base_pos: plan.base_pos.into(),
+                base_velocity: [0.0; 3],
+                standing: true,
+            });
+        }
         Ok(InitialState {
             attitude_rpy: self.initial.attitude_deg.map(f64::to_radians),
             body_rate: self.initial.body_rate_dps.map(f64::to_radians),
             joints: self.initial_joints(robot)?,
             base_pos: self.initial.base_pos_m,
             base_velocity: self.initial.base_velocity_mps,
+            standing: false,
+        })
+    }
+
+    /// The takeoff's plan of a hop (None without a `[hop]`).
+    pub fn takeoff_plan(&self, robot: &Robot) -> Result<Option<TakeoffPlan>> {
+        let (Some(hop), Some(ground)) = (&self.hop, &self.ground) else {
+            return Ok(None);
+        };
+        let i = &self.initial;
+        TakeoffPlan::new(
+            robot,
+            hop,
+            ground,
+            self.gravity_mps2,
+            i.attitude_deg[2].to_radians(),
+            [i.base_pos_m[0], i.base_pos_m[1]],
+        )
+        .map(Some)
+        .map_err(|reason| SimError::Scenario {
+            path: self.name.clone(),
+            reason,
         })
     }
 

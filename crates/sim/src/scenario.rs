@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 use crate::config::{Fidelity, SimConfig};
 use crate::error::{one_line, Result, SimError};
 use crate::ground::Ground;
+use crate::hop::Hop;
 use crate::perturb::Perturbation;
 use crate::robot::{Robot, JOINT_NAMES, NUM_JOINTS};
 
@@ -46,6 +47,9 @@ pub struct Scenario {
     /// The ground (none by default: free flight).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ground: Option<Ground>,
+    /// A hop: the robot starts standing on the ground and pushes off (none by default).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hop: Option<Hop>,
 }
 
 fn default_control_hz() -> f64 {
@@ -185,6 +189,25 @@ impl Scenario {
             g.validate()?;
             if self.planar {
                 return Err("a planar scenario has no ground".into());
+            }
+        }
+        if let Some(h) = &self.hop {
+            h.validate()?;
+            if self.ground.is_none() {
+                return Err("a [hop] starts from the ground: add a [ground]".into());
+            }
+            let i = &self.initial;
+            if i.attitude_deg[0] != 0.0
+                || i.attitude_deg[1] != 0.0
+                || i.base_pos_m[2] != 0.0
+                || i.body_rate_dps != [0.0; 3]
+                || i.base_velocity_mps != [0.0; 3]
+                || !i.joints.is_empty()
+            {
+                return Err(
+                    "with a [hop] the robot starts standing in its crouch on the ground: [initial] may give only the yaw of attitude_deg and the x and y of base_pos_m"
+                        .into(),
+                );
             }
         }
         if self.planar {

@@ -33,6 +33,9 @@ pub struct InitialState {
     pub base_pos: [f64; 3],
     /// Velocity of the centre of mass (m/s, world frame).
     pub base_velocity: [f64; 3],
+    /// Whether the robot starts standing on the ground (a hop's stance): its phase is
+    /// then [`Phase::Stance`] until no link touches the ground.
+    pub standing: bool,
 }
 
 impl InitialState {
@@ -44,6 +47,7 @@ impl InitialState {
             joints,
             base_pos: [0.0; 3],
             base_velocity: [0.0; 3],
+            standing: false,
         }
     }
 }
@@ -521,7 +525,11 @@ impl Sim {
             feet: (0..robot_links)
                 .filter(|&i| !parents.contains(&Some(i)))
                 .collect(),
-            phase: Phase::Flight,
+            phase: if init.standing {
+                Phase::Stance
+            } else {
+                Phase::Flight
+            },
             ground_impulse: 0.0,
             root_dofs,
             total_mass,
@@ -667,9 +675,9 @@ impl Sim {
         &self.ground_links
     }
 
-    /// The phase of an episode with a ground (None without one): flight until the
-    /// first ground contact, then landing, at rest while every foot is on the ground
-    /// and the trunk still.
+    /// The phase of an episode with a ground (None without one): a hop's stance until
+    /// its liftoff (no link on the ground), flight until the first ground contact, then
+    /// landing, at rest while every foot is on the ground and the trunk still.
     pub fn phase(&self) -> Option<Phase> {
         self.ground_collider.map(|_| self.phase)
     }
@@ -1200,6 +1208,12 @@ impl Sim {
     /// The phase after a control step that started with the trunk's origin at
     /// `trunk_before`.
     fn update_phase(&mut self, trunk_before: Vector3<f64>) {
+        if self.phase == Phase::Stance {
+            if self.ground_links.is_empty() {
+                self.phase = Phase::Flight;
+            }
+            return;
+        }
         if self.phase == Phase::Flight && self.ground_links.is_empty() {
             return;
         }
