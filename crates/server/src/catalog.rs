@@ -5,14 +5,17 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use astrodog_env::{Controller, ScriptController, ZeroPolicy};
+use astrodog_env::{CompliantLanding, Controller, ScriptController, ZeroPolicy};
 use astrodog_sim::{InitialState, Robot, Scenario, Script};
 use serde::Serialize;
 
 use crate::error::{ClientError, ErrorCode, ServerError};
+use crate::protocol::GroundPlane;
 
 /// Id of the built-in zero policy.
 pub const ZERO_POLICY: &str = "zero";
+/// Id of the built-in compliant landing law (as the CLI's `--policy landing`).
+pub const LANDING_POLICY: &str = "landing";
 /// Prefix of script policy ids (`script/NAME` for `NAME.toml`).
 pub const SCRIPT_PREFIX: &str = "script/";
 /// Prefix of trained policy ids (`policy/NAME` for `NAME.safetensors`).
@@ -76,6 +79,8 @@ pub struct PolicyInfo {
 pub enum PolicySource {
     /// The zero-action policy.
     Zero,
+    /// The compliant landing law ([`CompliantLanding`]).
+    Landing,
     /// A script file.
     Script {
         /// File stem.
@@ -101,6 +106,7 @@ impl PolicySource {
     ) -> Result<Box<dyn Controller>, String> {
         match self {
             PolicySource::Zero => Ok(Box::new(ZeroPolicy::new(robot))),
+            PolicySource::Landing => Ok(Box::new(CompliantLanding::default())),
             PolicySource::Script { name, script } => Ok(Box::new(ScriptController::new(
                 (**script).clone(),
                 init.joints,
@@ -118,6 +124,9 @@ pub struct ScenarioInfo {
     pub id: String,
     /// Control steps of an episode.
     pub num_steps: usize,
+    /// The scenario's ground as the page draws it (absent in free flight).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ground_plane: Option<GroundPlane>,
     /// The scenario file's contents.
     #[serde(flatten)]
     pub scenario: Scenario,
@@ -194,6 +203,19 @@ impl Catalog {
                 PolicySource::Zero,
             ),
         );
+        policies_map.insert(
+            LANDING_POLICY.to_string(),
+            (
+                PolicyInfo {
+                    id: LANDING_POLICY.into(),
+                    kind: "builtin",
+                    description: "compliant landing: holds its start pose until the ground is felt, then soft legs towards the stance".into(),
+                    available: true,
+                    reason: None,
+                },
+                PolicySource::Landing,
+            ),
+        );
         for (name, path) in files_with_ext(scripts, "toml")? {
             match Script::from_file(&path) {
                 Ok(script) => {
@@ -244,15 +266,24 @@ impl Catalog {
             .map(|(id, s)| ScenarioInfo {
                 id: id.clone(),
                 num_steps: s.num_steps(),
+                ground_plane: GroundPlane::of(s),
                 scenario: s.clone(),
             })
             .collect()
     }
 
-    /// Every policy, the zero policy first, then scripts and trained policies by id.
+    /// Every policy, the zero policy first, then the other built-in ones, scripts and
+    /// trained policies by id.
     pub fn policies(&self) -> Vec<PolicyInfo> {
         let mut v: Vec<PolicyInfo> = self.policies.values().map(|(i, _)| i.clone()).collect();
-        v.sort_by_key(|p| (p.kind != "builtin", p.kind != "script", p.id.clone()));
+        v.sort_by_key(|p| {
+            (
+                p.id != ZERO_POLICY,
+                p.kind != "builtin",
+                p.kind != "script",
+                p.id.clone(),
+            )
+        });
         v
     }
 

@@ -217,6 +217,43 @@ pub struct EpisodeInfo {
     pub speed: f64,
     /// Whether playback starts held.
     pub paused: bool,
+    /// The scenario's ground as the page draws it (absent in free flight).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ground_plane: Option<GroundPlane>,
+}
+
+/// A scenario's ground as a viewer draws and judges it: the plane worked out from the
+/// scenario's `[ground]` (its `normal` or `slope_deg`), so the page need not restate the
+/// slope's convention, and the touchdown verdict's limits.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct GroundPlane {
+    /// The point of the plane under the world origin, along its normal (m).
+    pub point: [f64; 3],
+    /// The plane's unit upward normal (world frame).
+    pub normal: [f64; 3],
+    /// Coulomb friction coefficient.
+    pub friction: f64,
+    /// A landing's largest rebound speed, as a fraction of its impact speed.
+    pub max_rebound_fraction: f64,
+    /// A landing's longest time from the first contact to rest (s).
+    pub rest_within_s: f64,
+}
+
+impl GroundPlane {
+    /// The ground of a scenario (None without one).
+    pub fn of(scenario: &Scenario) -> Option<Self> {
+        let g = scenario.ground.as_ref()?;
+        let n = g.unit_normal();
+        // the world origin moved onto the plane along the normal
+        let p = -n * g.height_of(&nalgebra::Vector3::zeros());
+        Some(Self {
+            point: [p.x, p.y, p.z],
+            normal: [n.x, n.y, n.z],
+            friction: g.friction,
+            max_rebound_fraction: astrodog_env::touchdown::MAX_REBOUND_FRACTION,
+            rest_within_s: astrodog_env::touchdown::REST_WITHIN_S,
+        })
+    }
 }
 
 /// Significant digits of the numbers in a frame message: 1e-7 relative, far below what a
@@ -302,6 +339,33 @@ mod tests {
             assert!((r - x).abs() <= 5e-7 * x.abs(), "{x} -> {r}");
         }
         assert!(round_sig(f64::NAN).is_nan());
+    }
+
+    #[test]
+    fn a_sloped_ground_is_sent_as_its_plane_and_free_flight_as_none() {
+        let mut sc = Scenario::from_toml(
+            "name = \"g\"\nduration_s = 1.0\n[ground]\nheight_m = -0.5\nslope_deg = 30.0\n",
+            "test",
+        )
+        .unwrap();
+        let g = GroundPlane::of(&sc).expect("a ground");
+        let n = nalgebra::Vector3::from(g.normal);
+        assert!((n.norm() - 1.0).abs() < 1e-12);
+        // the plane rises along +x: its normal leans back towards -x
+        assert!(n.x < 0.0 && (n.z - 30f64.to_radians().cos()).abs() < 1e-12);
+        let ground = sc.ground.as_ref().unwrap();
+        let p = nalgebra::Vector3::from(g.point);
+        assert!(
+            ground.height_of(&p).abs() < 1e-12,
+            "the point lies on the plane"
+        );
+        assert!(
+            p.cross(&n).norm() < 1e-12,
+            "under the origin along the normal"
+        );
+        assert_eq!(g.friction, 0.8);
+        sc.ground = None;
+        assert_eq!(GroundPlane::of(&sc), None);
     }
 
     #[test]

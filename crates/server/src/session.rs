@@ -160,6 +160,7 @@ impl Session {
             },
             speed,
             paused: req.paused,
+            ground_plane: protocol::GroundPlane::of(&plan.scenario),
         };
         self.outbox
             .push_control(ServerMessage::Episode(Box::new(info)).to_text());
