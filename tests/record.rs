@@ -15,7 +15,13 @@ fn tmp(name: &str) -> PathBuf {
 
 /// The repository's cat-righting scenario, cut to `seconds` (a copy in a temp dir).
 fn short_cat_righting(seconds: f64) -> PathBuf {
-    let text = std::fs::read_to_string(repo("tests/scenarios/cat_righting.toml")).expect("read");
+    shortened("cat_righting", seconds)
+}
+
+/// A scenario of `tests/scenarios/`, cut to `seconds` (a copy in a temp dir).
+fn shortened(name: &str, seconds: f64) -> PathBuf {
+    let text =
+        std::fs::read_to_string(repo(&format!("tests/scenarios/{name}.toml"))).expect("read");
     let mut replaced = 0;
     let lines: Vec<String> = text
         .lines()
@@ -29,7 +35,7 @@ fn short_cat_righting(seconds: f64) -> PathBuf {
         })
         .collect();
     assert_eq!(replaced, 1, "one duration_s line");
-    let p = tmp(&format!("cat_righting_{seconds}s.toml"));
+    let p = tmp(&format!("{name}_{seconds}s.toml"));
     std::fs::write(&p, lines.join("\n")).expect("write");
     p
 }
@@ -132,6 +138,140 @@ fn record_writes_a_recording_of_the_same_episode_as_run() {
         r.property("astrodog", "controller_file").as_deref(),
         Some(script)
     );
+    let _ = std::fs::remove_file(&rrd);
+    let _ = std::fs::remove_file(&json);
+}
+
+#[test]
+fn a_landing_records_the_ground_its_contacts_force_phase_and_touchdown() {
+    // a landing onto an 18 deg slope, flown by the compliant landing law
+    let scenario = shortened("landing_slope", 3.0);
+    let rrd = tmp("landing.rrd");
+    let json = tmp("landing.json");
+    for (cmd, out) in [("record", &rrd), ("run", &json)] {
+        let o = astrodog(&[
+            cmd,
+            "--scenario",
+            s(&scenario),
+            "--policy",
+            "landing",
+            "--out",
+            s(out),
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    let traj: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).expect("read")).expect("json");
+    let frames = traj["frames"].as_array().expect("frames");
+    let touchdown = &traj["summary"]["touchdown"];
+    assert!(touchdown.is_object(), "the robot touched down: {touchdown}");
+
+    let r = LoadedRecording::open(&rrd).expect("rerun loads the recording");
+    let paths = r.entity_paths();
+    for p in [
+        "/robot/ground_plane",
+        "/robot/ground_plane/grid",
+        "/ground/force_n",
+        "/ground/contacts",
+        "/ground/phase",
+        "/ground/touchdown",
+    ] {
+        assert!(paths.iter().any(|q| q == p), "no {p} in {paths:?}");
+    }
+    // the plane, logged once: its z axis is the slope's normal, its origin on the plane
+    let plane = r.transforms("/robot/ground_plane");
+    assert_eq!(plane.len(), 1, "{plane:?}");
+    let (_, t, q) = plane[0];
+    let rot = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+        q[3] as f64,
+        q[0] as f64,
+        q[1] as f64,
+        q[2] as f64,
+    ));
+    let slope = 18.16f64.to_radians();
+    let n = nalgebra::Vector3::new(-slope.sin(), 0.0, slope.cos());
+    assert!((rot * nalgebra::Vector3::z() - n).norm() < 1e-6, "{q:?}");
+    let on_plane = (nalgebra::Vector3::new(t[0] as f64, t[1] as f64, t[2] as f64)
+        - nalgebra::Vector3::new(0.0, 0.0, -0.2817))
+    .dot(&n);
+    assert!(on_plane.abs() < 1e-6, "{t:?}");
+
+    // force and contacts frame by frame as `run` wrote them
+    let force = r.scalars("/ground/force_n");
+    let contacts = r.scalars("/ground/contacts");
+    assert_eq!(force.len(), frames.len());
+    assert_eq!(contacts.len(), frames.len());
+    for (i, f) in frames.iter().enumerate() {
+        let want = f["ground_force_n"].as_f64().expect("ground_force_n");
+        assert!(
+            (force[i].1 - want).abs() <= 1e-9 * want.abs().max(1.0),
+            "force at {i}"
+        );
+        let on = f["ground_contacts"].as_array().expect("ground_contacts");
+        assert_eq!(contacts[i].1, on.len() as f64, "contacts at {i}");
+    }
+    assert!(force.iter().any(|(_, v)| *v > 0.0), "the ground pushed");
+    // a marker on each foot exactly while it touches the ground
+    let names: Vec<String> = traj["link_names"]
+        .as_array()
+        .expect("link_names")
+        .iter()
+        .map(|v| v.as_str().expect("name").to_string())
+        .collect();
+    let foot = "/robot/trunk/FL_hip/FL_thigh/FL_calf/FL_foot";
+    assert!(names.iter().any(|n| n == "FL_foot"));
+    let marked: Vec<i64> = r
+        .markers(&format!("{foot}/ground_contact"))
+        .into_iter()
+        .map(|(step, _)| step)
+        .collect();
+    let want: Vec<i64> = frames
+        .iter()
+        .enumerate()
+        .filter(|(_, f)| {
+            f["ground_contacts"]
+                .as_array()
+                .is_some_and(|a| a.iter().any(|l| l == "FL_foot"))
+        })
+        .map(|(i, _)| i as i64)
+        .collect();
+    assert!(!want.is_empty(), "FL_foot touches the ground");
+    assert_eq!(marked, want);
+    // the phase log: one line per change, starting in flight
+    let phases = r.text_log("/ground/phase");
+    let mut changes = Vec::new();
+    for (i, f) in frames.iter().enumerate() {
+        let p = f["phase"].as_str().expect("phase");
+        if i == 0 || frames[i - 1]["phase"] != f["phase"] {
+            changes.push((i as i64, p.to_string()));
+        }
+    }
+    assert_eq!(phases.len(), changes.len(), "{phases:?}");
+    for ((step, line), (want_step, want)) in phases.iter().zip(&changes) {
+        assert_eq!(step, want_step);
+        assert!(line.starts_with(want.as_str()), "{line:?} at {step}");
+    }
+    assert_eq!(changes[0].1, "flight");
+    // the touchdown summary as a property and a document at the last step
+    for key in ["contact_s", "impact_speed_mps", "landed", "feet_first"] {
+        let got = r
+            .property("touchdown", key)
+            .unwrap_or_else(|| panic!("{key}"));
+        let want = &touchdown[key];
+        match want.as_f64() {
+            Some(x) => assert!((got.parse::<f64>().expect(key) - x).abs() < 1e-9, "{key}"),
+            None => assert_eq!(got, want.to_string(), "{key}"),
+        }
+    }
+    let docs = r.text_documents("/ground/touchdown");
+    assert_eq!(docs.len(), 1, "{docs:?}");
+    assert_eq!(docs[0].0, frames.len() as i64 - 1);
+    let verdict = if touchdown["landed"] == true {
+        "# Touchdown: landed"
+    } else {
+        "# Touchdown: not landed"
+    };
+    assert!(docs[0].1.starts_with(verdict), "{}", docs[0].1);
     let _ = std::fs::remove_file(&rrd);
     let _ = std::fs::remove_file(&json);
 }

@@ -5,7 +5,7 @@ use astrodog_sim::Robot;
 use re_sdk::blueprint::components::PanelState;
 use re_sdk::blueprint::{
     Blueprint, BlueprintPanel, ContainerLike, Horizontal, SelectionPanel, Spatial3DView, Tabs,
-    TimePanel, TimeSeriesView, Vertical,
+    TextDocumentView, TextLogView, TimePanel, TimeSeriesView, Vertical,
 };
 use re_sdk::{EntityPath, EntityPathPart};
 
@@ -30,6 +30,17 @@ pub const LANDING: &str = "landing";
 /// Self-collision summary: `/self_collision/pairs` (count) and `/self_collision/events`
 /// (text log of contacts starting and ending).
 pub const SELF_COLLISION: &str = "self_collision";
+
+/// Root of a grounded scenario's series: `/ground/force_n` (the ground's normal force,
+/// N), `/ground/contacts` (links touching it), `/ground/phase` (a text log of the
+/// phases: flight, landing, rest, ...) and `/ground/touchdown` (the touchdown summary,
+/// a text document at the episode's end).
+pub const GROUND: &str = "ground";
+/// The ground itself, in the 3D view: `/robot/ground_plane` (a slab and a grid on it,
+/// logged once, static).
+pub const GROUND_PLANE: &str = "ground_plane";
+/// Child of a link's entity holding the marker shown while it touches the ground.
+pub const GROUND_MARKER: &str = "ground_contact";
 
 /// The three attitude axes, in [`astrodog_sim::Frame::euler_deg`] order.
 pub const AXES: [&str; 3] = ["roll", "pitch", "yaw"];
@@ -75,9 +86,10 @@ pub fn link_paths(robot: &Robot) -> Vec<EntityPath> {
 
 /// The blueprint: the 3D view of the robot beside roll, pitch and yaw (each with its
 /// target), above tabs of joint angles, speeds, torques and targets, reward terms and
-/// self-collisions; the time panel on `sim_time`, the blueprint and selection panels
-/// collapsed.
-pub fn blueprint() -> Blueprint {
+/// self-collisions, and with a ground (`grounded`) its force and contacts, the phases'
+/// log and the touchdown summary; the time panel on `sim_time`, the blueprint and
+/// selection panels collapsed.
+pub fn blueprint(grounded: bool) -> Blueprint {
     let series = |name: String, origin: EntityPath| -> ContainerLike {
         TimeSeriesView::new(name).with_origin(origin).into()
     };
@@ -91,6 +103,19 @@ pub fn blueprint() -> Blueprint {
         .collect();
     tabs.push(series("reward".into(), path([REWARD])));
     tabs.push(series("self-collision".into(), path([SELF_COLLISION])));
+    if grounded {
+        tabs.push(series("ground".into(), path([GROUND])));
+        tabs.push(
+            TextLogView::new("phase")
+                .with_origin(path([GROUND, "phase"]))
+                .into(),
+        );
+        tabs.push(
+            TextDocumentView::new("touchdown")
+                .with_origin(path([GROUND, "touchdown"]))
+                .into(),
+        );
+    }
     let mut right = attitude;
     right.push(Tabs::new(tabs).into());
     let root = Horizontal::new([

@@ -14,6 +14,10 @@
 //!   reward terms;
 //! - self-collision markers on the colliding links, a count of pairs in contact and a
 //!   text log of contacts starting and ending;
+//! - in a scenario with a ground: the ground (a slab with a grid, tilted by its
+//!   normal, static), a marker on each link touching it, its normal force and the
+//!   number of links on it as series, a text log of the phases, and the touchdown
+//!   summary as a text document at the end and as a recording property;
 //! - the scenario, controller and their files as recording properties, the episode's
 //!   summary as another, and a blueprint with the 3D view beside the attitude plots.
 //!

@@ -9,7 +9,7 @@ use re_chunk::{Chunk, ChunkComponentSlicer};
 use re_entity_db::{EntityDb, StoreBundle};
 use re_log_channel::LogSource;
 use re_sdk::{StoreKind, TimelineName};
-use re_sdk_types::archetypes::{Clear, Points3D, Scalars, TextLog, Transform3D};
+use re_sdk_types::archetypes::{Clear, Points3D, Scalars, TextDocument, TextLog, Transform3D};
 
 use re_sdk_types::blueprint::archetypes::ViewBlueprint;
 
@@ -184,7 +184,16 @@ impl LoadedRecording {
 
     /// Text log lines of `entity`, by step.
     pub fn text_log(&self, entity: &str) -> Vec<(i64, String)> {
-        self.rows::<String, _>(entity, TextLog::descriptor_text().component, strings)
+        self.texts(entity, TextLog::descriptor_text().component)
+    }
+
+    /// Text documents logged to `entity`, by step.
+    pub fn text_documents(&self, entity: &str) -> Vec<(i64, String)> {
+        self.texts(entity, TextDocument::descriptor_text().component)
+    }
+
+    fn texts(&self, entity: &str, component: re_sdk::ComponentIdentifier) -> Vec<(i64, String)> {
+        self.rows::<String, _>(entity, component, strings)
             .into_iter()
             .flat_map(|(t, v)| v.into_iter().map(move |s| (t, s)))
             .collect()

@@ -5,13 +5,15 @@ use std::net::{SocketAddr, TcpStream, ToSocketAddrs};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use astrodog_env::{EpisodeSummary, FrameSink, StepRecord};
-use astrodog_sim::{Geometry, Robot, Scenario, Shape, Sim, SimError, JOINT_NAMES, NUM_JOINTS};
+use astrodog_env::{EpisodeSummary, FrameSink, StepRecord, TouchdownSummary};
+use astrodog_sim::{
+    Geometry, Ground, GroundContact, Robot, Scenario, Shape, Sim, SimError, JOINT_NAMES, NUM_JOINTS,
+};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use re_sdk::{AsComponents, EntityPath, RecordingStream, RecordingStreamBuilder};
 use re_sdk_types::archetypes::{
-    Boxes3D, Clear, Cylinders3D, Ellipsoids3D, Points3D, Scalars, SeriesLines, TextLog,
-    Transform3D, ViewCoordinates,
+    Boxes3D, Clear, Cylinders3D, Ellipsoids3D, LineStrips3D, Points3D, Scalars, SeriesLines,
+    TextDocument, TextLog, Transform3D, ViewCoordinates,
 };
 use re_sdk_types::components::{Color, FillMode, Text};
 use re_sdk_types::AnyValues;
@@ -60,6 +62,14 @@ const COLLISION_COLOR: Rgb = [255, 200, 40];
 const MARKER_COLOR: Rgb = [230, 30, 30];
 const AXIS_COLORS: [Rgb; 3] = [[214, 39, 40], [44, 160, 44], [31, 119, 180]];
 const TARGET_COLOR: Rgb = [120, 120, 120];
+const GROUND_COLOR: [u8; 4] = [150, 135, 115, 110];
+const GROUND_GRID_COLOR: Rgb = [105, 95, 85];
+const CONTACT_COLOR: Rgb = [40, 200, 90];
+/// Half the side of the square of ground drawn (m), and the spacing of its grid.
+const GROUND_HALF_SIDE_M: f32 = 5.0;
+const GROUND_GRID_M: f32 = 0.5;
+/// Thickness of the slab drawn below the ground's surface (m).
+const GROUND_SLAB_M: f32 = 0.01;
 
 fn color([r, g, b]: Rgb) -> Color {
     Color::from_rgb(r, g, b)
@@ -84,7 +94,9 @@ impl Destination {
 /// On creation it logs the robot's shapes, the series styles, the recording properties
 /// and the blueprint; per frame, on the `sim_time` timeline and the `step` sequence, the
 /// link transforms, attitude and its target, joint angles, speeds, torques and targets,
-/// reward terms and self-collision markers. It never simulates anything itself.
+/// reward terms and self-collision markers, and with a ground its plane (once), contact
+/// markers, force, phase and, at the end, the touchdown summary. It never simulates
+/// anything itself.
 pub struct Recorder {
     rec: RecordingStream,
     dest: Destination,
@@ -97,6 +109,9 @@ pub struct Recorder {
     work_j: f64,
     marked: BTreeSet<usize>,
     touching: BTreeSet<[usize; 2]>,
+    /// Links marked as on the ground, and the last phase logged.
+    on_ground: BTreeSet<usize>,
+    phase: Option<&'static str>,
     styled_terms: BTreeSet<String>,
     frames: usize,
     finished: bool,
@@ -307,7 +322,7 @@ impl Recorder {
         let name = format!("{} · {}", scenario.name, meta.controller);
         let builder = RecordingStreamBuilder::new(layout::APPLICATION_ID)
             .recording_name(name)
-            .with_blueprint(layout::blueprint());
+            .with_blueprint(layout::blueprint(scenario.ground.is_some()));
         let (rec, dest) = match output {
             Output::File(p) => {
                 let tmp = check_output_file(p)?;
@@ -369,6 +384,8 @@ impl Recorder {
             work_j: 0.0,
             marked: BTreeSet::new(),
             touching: BTreeSet::new(),
+            on_ground: BTreeSet::new(),
+            phase: None,
             styled_terms: BTreeSet::new(),
             frames: 0,
             finished: false,
@@ -452,6 +469,18 @@ impl Recorder {
                 .with_names(["link pairs in contact"])
                 .with_colors([color(MARKER_COLOR)]),
         )?;
+        if let Some(g) = &scenario.ground {
+            self.log_ground_plane(g, scenario.initial.base_pos_m)?;
+            for (name, label) in [
+                ("force_n", "ground force (N)"),
+                ("contacts", "links on the ground"),
+            ] {
+                self.log_static(
+                    &path([layout::GROUND, name]),
+                    &SeriesLines::new().with_names([label]),
+                )?;
+            }
+        }
         let s = scenario;
         let mut props = AnyValues::default()
             .with_component::<Text>("scenario_file", [meta.scenario_path.as_str()])
@@ -472,6 +501,41 @@ impl Recorder {
         self.rec
             .send_property("astrodog", &props)
             .map_err(|e| log_err(&p, e))
+    }
+
+    /// The ground under the robot's start, static: a square slab whose top face is the
+    /// plane, tilted by its normal, with a grid on it.
+    fn log_ground_plane(&self, g: &Ground, start: [f64; 3]) -> Result<()> {
+        let n = g.unit_normal();
+        let p = Vector3::from(start);
+        let centre = p - n * g.height_of(&p);
+        // the normal points up (checked with the scenario), so never opposite to z
+        let r = UnitQuaternion::rotation_between(&Vector3::z(), &n)
+            .unwrap_or_else(UnitQuaternion::identity);
+        let base = path([layout::ROBOT, layout::GROUND_PLANE]);
+        self.log_static(&base, &to_rerun(&centre, &r))?;
+        let [cr, cg, cb, ca] = GROUND_COLOR;
+        let h = GROUND_HALF_SIDE_M;
+        let t = 0.5 * GROUND_SLAB_M;
+        self.log_static(
+            &base,
+            &Boxes3D::from_centers_and_half_sizes([[0.0, 0.0, -t]], [[h, h, t]])
+                .with_colors([Color::from_unmultiplied_rgba(cr, cg, cb, ca)])
+                .with_fill_mode(FillMode::Solid),
+        )?;
+        let k = (h / GROUND_GRID_M).round() as i32;
+        let lines: Vec<[[f32; 3]; 2]> = (-k..=k)
+            .flat_map(|i| {
+                let x = i as f32 * GROUND_GRID_M;
+                [[[x, -h, 0.0], [x, h, 0.0]], [[-h, x, 0.0], [h, x, 0.0]]]
+            })
+            .collect();
+        self.log_static(
+            &base.join(&path(["grid"])),
+            &LineStrips3D::new(lines)
+                .with_colors([color(GROUND_GRID_COLOR)])
+                .with_radii([0.002]),
+        )
     }
 
     /// Logs the next frame of a robot's episode: what [`FrameSink::frame`] does for
@@ -536,6 +600,9 @@ impl Recorder {
             self.log(&p, &Scalars::single(v))?;
         }
         self.log_self_collisions(f)?;
+        if let Some(g) = &f.ground {
+            self.log_ground(g)?;
+        }
         self.frames += 1;
         Ok(())
     }
@@ -577,24 +644,9 @@ impl Recorder {
                 "INFO",
             ));
         }
-        for (link, labels) in &now {
-            let p = self.links[*link].join(&path([layout::MARKER]));
-            self.log(
-                &p,
-                &Points3D::new([self.marker_at[*link]])
-                    .with_radii([0.03])
-                    .with_colors([color(MARKER_COLOR)])
-                    .with_labels([labels.join(", ")]),
-            )?;
-        }
-        for link in self
-            .marked
-            .clone()
-            .difference(&now.keys().copied().collect())
-        {
-            let p = self.links[*link].join(&path([layout::MARKER]));
-            self.log(&p, &Clear::flat())?;
-        }
+        let now: BTreeMap<usize, String> =
+            now.into_iter().map(|(l, v)| (l, v.join(", "))).collect();
+        self.marked = self.mark(layout::MARKER, &now, &self.marked, MARKER_COLOR, 0.03)?;
         let ev = path([layout::SELF_COLLISION, "events"]);
         for (text, level) in events {
             self.log(&ev, &TextLog::new(text).with_level(level))?;
@@ -603,8 +655,77 @@ impl Recorder {
             &path([layout::SELF_COLLISION, "pairs"]),
             &Scalars::single(pairs.len() as f64),
         )?;
-        self.marked = now.into_keys().collect();
         self.touching = pairs;
+        Ok(())
+    }
+
+    /// Shows a marker (the entity `child` of each link's) on every link of `now`, with
+    /// its label, and clears those of `shown` no longer in it; returns the links marked.
+    fn mark(
+        &self,
+        child: &str,
+        now: &BTreeMap<usize, String>,
+        shown: &BTreeSet<usize>,
+        rgb: Rgb,
+        radius: f32,
+    ) -> Result<BTreeSet<usize>> {
+        for (link, label) in now {
+            self.log(
+                &self.links[*link].join(&path([child])),
+                &Points3D::new([self.marker_at[*link]])
+                    .with_radii([radius])
+                    .with_colors([color(rgb)])
+                    .with_labels([label.as_str()]),
+            )?;
+        }
+        for link in shown.iter().filter(|l| !now.contains_key(l)) {
+            self.log(&self.links[*link].join(&path([child])), &Clear::flat())?;
+        }
+        Ok(now.keys().copied().collect())
+    }
+
+    /// The ground's normal force and the links on it as series, a marker on each of
+    /// those links, and a line of the phase log whenever the phase changes.
+    fn log_ground(&mut self, g: &GroundContact) -> Result<()> {
+        self.log(
+            &path([layout::GROUND, "force_n"]),
+            &Scalars::single(g.force_n),
+        )?;
+        self.log(
+            &path([layout::GROUND, "contacts"]),
+            &Scalars::single(g.links.len() as f64),
+        )?;
+        let phase = g.phase.name();
+        if self.phase != Some(phase) {
+            let on: Vec<&str> = g.links.iter().map(|l| self.name(*l)).collect();
+            let text = if on.is_empty() {
+                phase.to_string()
+            } else {
+                format!(
+                    "{phase}: {} on the ground, {:.2} N",
+                    on.join(", "),
+                    g.force_n
+                )
+            };
+            self.log(
+                &path([layout::GROUND, "phase"]),
+                &TextLog::new(text).with_level("INFO"),
+            )?;
+            self.phase = Some(phase);
+        }
+        let now: BTreeMap<usize, String> = g
+            .links
+            .iter()
+            .filter(|l| **l < self.links.len())
+            .map(|l| (*l, "on the ground".to_string()))
+            .collect();
+        self.on_ground = self.mark(
+            layout::GROUND_MARKER,
+            &now,
+            &self.on_ground,
+            CONTACT_COLOR,
+            0.025,
+        )?;
         Ok(())
     }
 
@@ -667,6 +788,31 @@ impl Recorder {
         self.rec
             .send_property("summary", &props)
             .map_err(|e| fail(one_line(e)))?;
+        if let Some(td) = &summary.touchdown {
+            // every field of the summary, as its JSON writes it
+            let mut props = AnyValues::default();
+            if let Ok(serde_json::Value::Object(fields)) = serde_json::to_value(td) {
+                for (k, v) in fields {
+                    let text = match v {
+                        serde_json::Value::String(s) => s,
+                        other => other.to_string(),
+                    };
+                    // serde's field names are never empty
+                    if let Ok(field) = re_sdk::ComponentIdentifier::try_new(&k) {
+                        props = props.with_component::<Text>(field, [text]);
+                    }
+                }
+            }
+            self.rec
+                .send_property("touchdown", &props)
+                .map_err(|e| fail(one_line(e)))?;
+            // at the last frame's time, for the viewer's text view
+            self.log(
+                &path([layout::GROUND, "touchdown"]),
+                &TextDocument::from_markdown(touchdown_text(td)),
+            )
+            .map_err(|e| fail(e.to_string()))?;
+        }
         let timeout = match self.dest {
             Destination::File { .. } => Duration::MAX,
             Destination::Live { .. } => VIEWER_TIMEOUT,
@@ -685,6 +831,45 @@ impl Recorder {
             destination: self.dest.label(),
         })
     }
+}
+
+/// The touchdown summary for a person (markdown).
+fn touchdown_text(td: &TouchdownSummary) -> String {
+    let rebound = if td.impact_speed_mps > 0.0 {
+        format!(
+            "{:.0} % of the impact speed",
+            100.0 * td.max_rebound_speed_mps / td.impact_speed_mps
+        )
+    } else {
+        format!("{:.3} m/s", td.max_rebound_speed_mps)
+    };
+    let rest = td
+        .rest_after_s
+        .map_or("never".to_string(), |t| format!("{t:.2} s after contact"));
+    format!(
+        "# Touchdown: {}\n\n\
+         - first contact at {:.3} s: {} ({})\n\
+         - impact speed {:.3} m/s\n\
+         - rebound {} ({:.3} m/s)\n\
+         - attitude error at contact {} deg\n\
+         - trunk, hip or thigh on the ground: {} steps; self-collision: {} steps\n\
+         - at rest: {}\n",
+        if td.landed { "landed" } else { "not landed" },
+        td.contact_s,
+        td.first_links.join(", "),
+        if td.feet_first {
+            "feet first"
+        } else {
+            "not feet first"
+        },
+        td.impact_speed_mps,
+        rebound,
+        td.max_rebound_speed_mps,
+        fmt3(td.error_at_contact_deg),
+        td.body_contact_steps,
+        td.self_collision_steps,
+        rest,
+    )
 }
 
 fn fmt3(v: [f64; 3]) -> String {
