@@ -1,6 +1,7 @@
 // The HUD over the 3D view: time, attitude, target and error, reward, self-collision,
 // work, joint speed, the landing verdict, the stream's rates, and with a compared
-// episode (B) its attitude and the difference B - A.
+// episode (B) its attitude and the difference B - A. In a scenario with a ground: the
+// phase, the links on the ground and its force, and the touchdown verdict.
 import { app, $, fmtDeg } from './app.js';
 import { angleDiffDeg } from './trajectory.js';
 
@@ -28,6 +29,52 @@ function landingVerdict(ep, atEnd) {
   return [ep.ended ? '–' : 'in flight', ''];
 }
 
+const pct = (x) => `${(100 * x).toFixed(0)} %`;
+
+/**
+ * The touchdown verdict at frame `f`: [verdict, class, detail]. The summary's once the
+ * episode has ended (the server's `touchdown`, astrodog_env's TouchdownSummary), with
+ * what failed against the plane's limits; before that, whether the ground was touched.
+ */
+export function touchdownVerdict(ep, f, plane) {
+  const s = ep.ended ? ep.summary : null;
+  if (!s) {
+    const t0 = ep.contactT;
+    if (t0 == null || f.t < t0) return ['in flight', '', ''];
+    return ['touched down', '', `at ${t0.toFixed(2)} s · the verdict comes at the end`];
+  }
+  const td = s.touchdown;
+  if (!td) return ['no touchdown', 'hit', ''];
+  if (f.t < td.contact_s - 1e-9) return ['in flight', '', `touches down at ${td.contact_s.toFixed(2)} s`];
+  const impact = td.impact_speed_mps;
+  const rebound = impact > 0 ? pct(td.max_rebound_speed_mps / impact) : `${td.max_rebound_speed_mps.toFixed(2)} m/s`;
+  const err = Math.max(...td.error_at_contact_deg.map(Math.abs));
+  const rest = td.rest_after_s == null ? 'never at rest' : `at rest after ${td.rest_after_s.toFixed(1)} s`;
+  const detail = `impact ${impact.toFixed(2)} m/s · rebound ${rebound} · error ${err.toFixed(1)}° at contact · ${rest}`;
+  if (td.landed) return ['landed', 'ok', detail];
+  const why = [
+    td.feet_first ? null : `first ${td.first_links.join(', ')}`,
+    td.max_rebound_speed_mps > plane.max_rebound_fraction * impact ? `rebound ${rebound} > ${pct(plane.max_rebound_fraction)}` : null,
+    td.body_contact_steps > 0 ? 'body on the ground' : null,
+    td.self_collision_steps > 0 ? 'legs touching' : null,
+    td.rest_after_s == null ? 'never at rest' : td.rest_after_s > plane.rest_within_s ? `rest after ${td.rest_after_s.toFixed(1)} s` : null,
+  ].filter(Boolean);
+  return [`no (${why.join(', ')})`, 'hit', detail];
+}
+
+function updateGroundHud(ep, f) {
+  const plane = ep.info.ground_plane;
+  if ($('hud-ground').hidden !== !plane) $('hud-ground').hidden = !plane;
+  if (!plane) return;
+  setText('hud-phase', f.phase || '–', f.phase === 'rest' ? 'ok' : '');
+  const on = f.ground_contacts || [];
+  const force = typeof f.ground_force_n === 'number' ? `${f.ground_force_n.toFixed(2)} N` : '–';
+  setText('hud-contacts', on.length ? `${on.length > 4 ? `${on.length} links` : on.join(' ')} · ${force}` : 'none', on.length ? 'touch' : '');
+  const [verdict, cls, detail] = touchdownVerdict(ep, f, plane);
+  setText('hud-touchdown', verdict, cls);
+  setText('hud-touchdown-detail', detail);
+}
+
 export function updateHud() {
   const f = app.latest;
   const ep = app.episode;
@@ -53,6 +100,7 @@ export function updateHud() {
     setText('hud-speed', `${speed.toFixed(2)} rad/s`);
     const [verdict, cls] = landingVerdict(ep, atLast);
     setText('hud-landing', verdict, cls);
+    updateGroundHud(ep, f);
   }
   updateCompareHud();
   const now = performance.now();

@@ -215,6 +215,16 @@ window.astrodog = {
       highlighted: app.view && app.view.highlighted ? [...app.view.highlighted] : [],
       workJ: app.latest ? app.latest.work_j : null,
       landing: $('hud-landing').textContent,
+      ground: app.view ? app.view.groundDrawn() : null,
+      gridShown: app.view ? app.view.grid.visible : null,
+      phase: app.latest && app.latest.phase !== undefined ? app.latest.phase : null,
+      groundContacts: app.latest && app.latest.ground_contacts ? app.latest.ground_contacts.slice() : null,
+      groundForce: app.latest && typeof app.latest.ground_force_n === 'number' ? app.latest.ground_force_n : null,
+      touching: app.view ? [...app.view.touching] : [],
+      trailPoints: app.view ? app.view.trailCount : 0,
+      hudGround: $('hud-ground').hidden
+        ? null
+        : { phase: $('hud-phase').textContent, contacts: $('hud-contacts').textContent, touchdown: $('hud-touchdown').textContent, detail: $('hud-touchdown-detail').textContent },
       perturb: ep ? ep.info.scenario.perturb || null : null,
       bodyRate: ep && ep.info.scenario.initial ? ep.info.scenario.initial.body_rate_dps : null,
       initialAttitude: ep && ep.info.scenario.initial ? ep.info.scenario.initial.attitude_deg : null,
@@ -234,6 +244,8 @@ window.astrodog = {
   },
   /** Indices of recorded frames with a self-collision. */
   collisionFrames: () => (app.episode ? app.episode.frames.flatMap((f, i) => (f.self_collisions.length ? [i] : [])) : []),
+  /** Indices of recorded frames with a link on the ground. */
+  groundContactFrames: () => (app.episode ? app.episode.frames.flatMap((f, i) => (f.ground_contacts && f.ground_contacts.length ? [i] : [])) : []),
   seek,
   seekTime,
   /** Opens a trajectory from its text, as a dropped file (A) or as B. */

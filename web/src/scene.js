@@ -1,6 +1,7 @@
 // The 3D view: the robot built from /api/robot (URDF primitives), posed from each
 // frame's link poses (its own, or forward kinematics for live frames); orbit camera,
-// grid, world axes and a target-attitude ghost.
+// grid, world axes and a target-attitude ghost; in a scenario with a ground, the ground
+// plane (tilted by its normal) with the links touching it highlighted; the trunk's path.
 import * as THREE from 'three';
 import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
 import { posesOf } from './trajectory.js';
@@ -13,6 +14,10 @@ const LINK_COLORS = {
   foot: 0x2a2f3a,
 };
 const HIT = new THREE.Color(0xff3b5c);
+const TOUCH = new THREE.Color(0x3ddc84);
+/** Side of the square of ground drawn (m) and its grid's cells. */
+const GROUND_SIDE_M = 20;
+const GROUND_CELLS = 40;
 
 function linkKind(name) {
   for (const k of ['hip', 'thigh', 'calf', 'foot']) if (name.endsWith(k)) return k;
@@ -73,6 +78,28 @@ export class RobotView {
     this.scene.add(this.grid);
     const axes = new THREE.AxesHelper(0.6);
     this.scene.add(axes);
+
+    // a scenario's ground: a translucent square with a grid, its z axis the normal
+    this.ground = new THREE.Group();
+    const surface = new THREE.Mesh(
+      new THREE.PlaneGeometry(GROUND_SIDE_M, GROUND_SIDE_M),
+      new THREE.MeshStandardMaterial({ color: 0x6e6150, roughness: 0.95, transparent: true, opacity: 0.6, side: THREE.DoubleSide, depthWrite: false }),
+    );
+    const groundGrid = new THREE.GridHelper(GROUND_SIDE_M, GROUND_CELLS, 0xc9b796, 0x8f806a);
+    groundGrid.rotation.x = Math.PI / 2;
+    groundGrid.position.z = 0.001;
+    this.ground.add(surface, groundGrid);
+    this.ground.visible = false;
+    this.scene.add(this.ground);
+    this.groundShown = false;
+    this.touching = new Set();
+
+    // the trunk's path over the episode
+    this.trailCount = 0;
+    this.trail = new THREE.Line(new THREE.BufferGeometry(), new THREE.LineBasicMaterial({ color: 0xffa94d, transparent: true, opacity: 0.8 }));
+    this.trail.frustumCulled = false;
+    this.setTrailCapacity(2048);
+    this.scene.add(this.trail);
 
     this.links = [];
     this.second = null;
@@ -181,7 +208,7 @@ export class RobotView {
       const edges = second ? null : [edgeLocal.length - geoms.length, edgeLocal.length];
       if (link.parent === null) group.add(new THREE.AxesHelper(second ? 0.16 : 0.22));
       root.add(group);
-      return { name: link.name, group, instances, color, edges, hit: false };
+      return { name: link.name, group, instances, color, edges, shownColor: color };
     });
     let outline = null;
     if (!second) {
@@ -196,8 +223,11 @@ export class RobotView {
     return { root, links, batched, outline, edgeLocal };
   }
 
-  /** Puts a robot's links at the frame's poses; `hit` names links drawn as in collision. */
-  placeRobot(robot, poses, hit = null) {
+  /**
+   * Puts a robot's links at the frame's poses; `hit` names links drawn as in
+   * self-collision, `touch` links drawn as on the ground (self-collision shown first).
+   */
+  placeRobot(robot, poses, hit = null, touch = null) {
     const m = new THREE.Matrix4();
     const out = robot.outline ? robot.outline.geometry.attributes.position : null;
     let o = 0;
@@ -208,10 +238,10 @@ export class RobotView {
       l.group.quaternion.set(p[4], p[5], p[6], p[3]);
       l.group.updateMatrix();
       for (const inst of l.instances) robot.batched.setMatrixAt(inst.id, m.multiplyMatrices(l.group.matrix, inst.local));
-      const on = !!hit && hit.has(l.name);
-      if (on !== l.hit) {
-        l.hit = on;
-        for (const inst of l.instances) robot.batched.setColorAt(inst.id, on ? HIT : l.color);
+      const c = hit && hit.has(l.name) ? HIT : touch && touch.has(l.name) ? TOUCH : l.color;
+      if (c !== l.shownColor) {
+        l.shownColor = c;
+        for (const inst of l.instances) robot.batched.setColorAt(inst.id, c);
       }
       if (out && l.edges) {
         const e = l.group.matrix.elements;
@@ -252,13 +282,62 @@ export class RobotView {
     if (this.ghost) this.ghost.quaternion.copy(quat(quatWxyz));
   }
 
-  /** Poses every link from a frame; highlights links in self-collision. */
+  /**
+   * The scenario's ground (`{ point, normal }`, as the server sends it) drawn in place
+   * of the generic grid, or none (null).
+   */
+  setGround(plane) {
+    this.groundShown = !!plane;
+    this.ground.visible = this.groundShown;
+    this.grid.visible = !this.groundShown;
+    if (!plane) return;
+    const n = new THREE.Vector3(...plane.normal).normalize();
+    this.ground.quaternion.setFromUnitVectors(new THREE.Vector3(0, 0, 1), n);
+    this.ground.position.set(...plane.point);
+  }
+
+  /** The ground as drawn: its normal and a point of it, or null. */
+  groundDrawn() {
+    if (!this.groundShown) return null;
+    const n = new THREE.Vector3(0, 0, 1).applyQuaternion(this.ground.quaternion);
+    return { normal: n.toArray(), point: this.ground.position.toArray() };
+  }
+
+  setTrailCapacity(n) {
+    const old = this.trail.geometry.attributes.position;
+    const positions = new Float32Array(n * 3);
+    if (old) positions.set(old.array.subarray(0, this.trailCount * 3));
+    this.trail.geometry.setAttribute('position', new THREE.BufferAttribute(positions, 3).setUsage(THREE.DynamicDrawUsage));
+    this.trail.geometry.setDrawRange(0, this.trailCount);
+  }
+
+  /** Empties the trunk's path. */
+  resetTrail() {
+    this.trailCount = 0;
+    this.trail.geometry.setDrawRange(0, 0);
+  }
+
+  /** Adds a trunk position `[x, y, z]` to its path. */
+  pushTrail(p) {
+    const attr = this.trail.geometry.attributes.position;
+    if (this.trailCount * 3 >= attr.array.length) this.setTrailCapacity(this.trailCount * 2);
+    const a = this.trail.geometry.attributes.position;
+    a.array.set(p, this.trailCount * 3);
+    // only the new point goes to the GPU (three.js merges adjacent ranges)
+    a.addUpdateRange(this.trailCount * 3, 3);
+    this.trailCount += 1;
+    a.needsUpdate = true;
+    this.trail.geometry.setDrawRange(0, this.trailCount);
+  }
+
+  /** Poses every link from a frame; highlights links in self-collision and on the ground. */
   pose(frame) {
     const hit = new Set();
     this.highlighted = hit;
     for (const pair of frame.self_collisions || []) for (const n of pair) hit.add(n);
+    this.touching = new Set(frame.ground_contacts || []);
     const poses = posesOf(this.desc, frame);
-    this.placeRobot(this.robotA, poses, hit);
+    this.placeRobot(this.robotA, poses, hit, this.touching);
     const base = poses[0];
     if (this.ghost && base) this.ghost.position.set(base[0], base[1], base[2]);
     if (this.follow && base) {

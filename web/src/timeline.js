@@ -11,6 +11,7 @@ export const changed = { buttons: () => {}, link: () => {} };
 function resetPlots(ep) {
   const sc = ep.info.scenario;
   app.plots.reset(sc.duration_s, sc.target.attitude_deg, sc.success ? sc.success.tolerance_deg : null);
+  app.view.resetTrail();
 }
 
 /** B's frame at A's frame's time. */
@@ -21,13 +22,15 @@ export function compareFrameFor(f) {
 function show(f) {
   const b = compareFrameFor(f);
   app.plots.push(f, b);
+  app.view.pushTrail(f.base_pos);
   app.latest = f;
   app.latestB = b;
 }
 
 // ---------- a live episode ----------
 export function beginEpisode(info) {
-  app.episode = { source: 'live', info, frames: [], ended: false, summary: null, dropped: 0, lastSeq: -1, rewardSum: 0 };
+  // contactT: the time of the first frame received with a link on the ground
+  app.episode = { source: 'live', info, frames: [], ended: false, summary: null, dropped: 0, lastSeq: -1, rewardSum: 0, contactT: null };
   app.replay = null;
   app.mode = 'live';
   app.paused = info.paused;
@@ -36,6 +39,7 @@ export function beginEpisode(info) {
   app.shownSeq = -1;
   resetPlots(app.episode);
   app.view.setTarget(info.target_quat_wxyz);
+  app.view.setGround(info.ground_plane || null);
   changed.buttons();
 }
 
@@ -55,6 +59,7 @@ export function onFrame(msg) {
   for (let k = 0; k < f.tau.length; k++) power += Math.abs(f.tau[k] * f.qd[k]);
   f.work_j = prev && msg.seq > 0 ? prev.work_j + power / ep.info.control_hz : 0;
   f.index = ep.frames.length;
+  if (ep.contactT == null && f.ground_contacts && f.ground_contacts.length) ep.contactT = f.t;
   ep.frames.push(f);
   app.framesReceived += 1;
   app.rate.frames.push(performance.now());
@@ -183,6 +188,7 @@ export function showFileEpisode(ep) {
   app.latestB = null;
   app.shownSeq = -1;
   app.view.setTarget(ep.info.target_quat_wxyz);
+  app.view.setGround(ep.info.ground_plane || null);
   startReplay();
   changed.link();
 }
