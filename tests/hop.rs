@@ -14,6 +14,7 @@ use astrodog_env::{
 use astrodog_sim::{Frame, Phase, Scenario, Sim};
 use astrodog_train::PolicyController;
 use common::{repo, robot};
+use rayon::prelude::*;
 
 fn hop(extra: &str) -> Scenario {
     let text = std::fs::read_to_string(repo("tests/scenarios/hop.toml")).unwrap();
@@ -131,16 +132,10 @@ fn a_whole_jump_pushes_off_rights_itself_lands_and_comes_to_rest() {
         "{s:?}"
     );
     // feet first within 10 deg of level, no rebound, nothing but feet on the ground,
-    // at rest standing by the end (measured: 10.2 s after the contact, just over the
-    // 10 s that `landed` asks)
+    // at rest standing within 10 s (measured: 0.4 deg, at rest 3.2 s after the contact)
     let t = s.touchdown.as_ref().unwrap();
     assert!(largest(&t.error_at_contact_deg) <= 10.0, "{t:?}");
-    assert!(
-        t.feet_first && t.body_contact_steps == 0 && t.self_collision_steps == 0,
-        "{t:?}"
-    );
-    assert!(t.max_rebound_speed_mps <= 0.2 * t.impact_speed_mps, "{t:?}");
-    assert!(t.rest_after_s.is_some_and(|r| r < 12.0), "{t:?}");
+    assert!(t.landed, "{t:?}");
 }
 
 #[test]
@@ -207,4 +202,41 @@ fn run_and_eval_report_the_hop() {
         .collect();
     assert_eq!(phases[0], "stance");
     assert!(phases.contains(&"flight") && phases.last() == Some(&"rest"));
+}
+
+#[test]
+fn the_public_hop_set_takes_off_flies_and_lands() {
+    let robot = robot();
+    let mut files: Vec<_> = std::fs::read_dir(repo("tests/scenarios/eval/hop"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    files.sort();
+    assert_eq!(files.len(), 50);
+    let outcomes: Vec<(bool, f64, f64)> = files
+        .par_iter()
+        .map(|f| {
+            let sc = Scenario::from_file(f).unwrap();
+            let mut policy =
+                PolicyController::load(&repo("policies/robust.b.safetensors"), &robot, &sc)
+                    .unwrap();
+            let (s, _) = fly(&sc, &mut policy);
+            let t = s.touchdown.as_ref().expect("every hop comes down");
+            let h = hop_of(&s);
+            (
+                t.landed,
+                largest(&t.error_at_contact_deg),
+                (h.flight_s.unwrap() - h.commanded_flight_s).abs(),
+            )
+        })
+        .collect();
+    let landed = outcomes.iter().filter(|o| o.0).count();
+    let level = outcomes.iter().filter(|o| o.1 <= 10.0).count();
+    // measured 2026-12-17: 41 of 50 land, 48 touch down within 10 deg (issue 11 asks
+    // 45 and 48); a guard against regressions, below the issue's bar
+    assert!(landed >= 38, "{landed} of 50 landed");
+    assert!(level >= 45, "{level} of 50 within 10 deg at the contact");
+    // every flight lasts its commanded time within a second
+    assert!(outcomes.iter().all(|o| o.2 < 1.0), "{outcomes:?}");
 }

@@ -390,6 +390,11 @@ impl Stepper {
                     .takeoff
                     .as_ref()
                     .is_some_and(|p| p.drives_at(t) || !self.clear_of_ground()));
+        if !pushing && phase != Some(Phase::Stance) {
+            // handed over for good: the push-off never drives again, low over the
+            // ground before the landing least of all
+            self.takeoff = None;
+        }
         if phase != Some(Phase::Stance) && std::mem::take(&mut self.standing) {
             // liftoff: the flight now has a predicted end, which the hold is timed by
             self.landing_s = t + predicted_touchdown_s(&self.sim, &self.scenario)

@@ -5,8 +5,8 @@
 //! at constant acceleration (inverse kinematics of the four legs, the drive's damping
 //! fed forward), until the centre of mass moves along the push as fast as the planned
 //! liftoff velocity (a leg-odometry estimate, the simulator's here; stopping on the
-//! speed off the ground instead landed 26 of the 50 public hops against 33); then the
-//! joints are held where they are and the trunk leaves its feet behind. The hop's takeoff errors act
+//! speed off the ground instead was measured to land fewer of the public hops); then
+//! the joints are held where they are and the trunk leaves its feet behind. The hop's takeoff errors act
 //! here: each leg pushes `leg_strength` times as far and starts `push_delay_s` late, so
 //! the trunk leaves the ground turning, as after an uneven real push-off. After the
 //! liftoff the legs tuck into the flight's pose and stay there until no leg can reach
