@@ -10,12 +10,16 @@ use std::time::Instant;
 use anyhow::Result;
 use serde::Serialize;
 
-use astrodog_env::{RewardConfig, ScriptController, Stepper};
+use astrodog_env::{
+    CompliantLanding, Controller, RewardConfig, ScriptController, Stepper, ZeroPolicy,
+};
 use astrodog_sim::{
     reference, Fidelity, Frame, Robot, Scenario, Script, SelfCollision, Sim, SimConfig,
 };
 
 const SCENARIO: &str = include_str!("../tests/scenarios/cat_righting.toml");
+const JUMP: &str = include_str!("../tests/scenarios/hop.toml");
+const LANDING: &str = include_str!("../tests/scenarios/eval/landing/landing_s0_000.toml");
 const SCRIPT: &str = include_str!("../tests/scenarios/scripts/vigorous.toml");
 
 /// One measured configuration.
@@ -78,6 +82,43 @@ fn measure(robot: &Robot, cfg: SimConfig, seconds: f64, label: &str) -> Result<M
     })
 }
 
+/// The cost of a control step on the ground: the links' contacts with it go through
+/// rapier's solver, and the momentum projection stands aside while the ground pushes.
+#[derive(Serialize)]
+struct GroundMeasure {
+    label: String,
+    steps_per_s: f64,
+    us_per_step: f64,
+    /// Share of the control steps with a link on the ground.
+    on_ground_share: f64,
+}
+
+fn measure_ground(
+    robot: &Robot,
+    text: &str,
+    controller: &mut dyn Controller,
+    seconds: f64,
+    label: &str,
+) -> Result<GroundMeasure> {
+    let sc = Scenario::from_toml(text, label)?;
+    let sim = sc.build_sim(robot, None)?;
+    let steps = ((seconds * sc.control_hz).round() as usize).min(sc.num_steps());
+    let mut stepper = Stepper::for_controller(sim, sc, RewardConfig::default(), controller);
+    let (mut busy, mut grounded) = (0.0, 0usize);
+    for _ in 0..steps {
+        let start = Instant::now();
+        stepper.control_step(controller)?;
+        busy += start.elapsed().as_secs_f64();
+        grounded += usize::from(!stepper.sim().ground_links().is_empty());
+    }
+    Ok(GroundMeasure {
+        label: label.into(),
+        steps_per_s: steps as f64 / busy,
+        us_per_step: busy / steps as f64 * 1e6,
+        on_ground_share: grounded as f64 / steps.max(1) as f64,
+    })
+}
+
 #[derive(Serialize)]
 struct Report {
     machine: String,
@@ -95,6 +136,8 @@ struct Report {
     curve: Vec<Measure>,
     /// Momentum drift without the projection, in zero gravity, by self-collision treatment.
     drift: Vec<Measure>,
+    /// Fast fidelity on the ground: standing, landing, a whole jump.
+    ground: Vec<GroundMeasure>,
 }
 
 pub fn run(robot: Robot, json: bool, seconds: f64) -> Result<()> {
@@ -158,6 +201,32 @@ pub fn run(robot: Robot, json: bool, seconds: f64) -> Result<()> {
             )?);
         }
     }
+    // on the ground: standing in the crouch (the landing law holds it), a landing at
+    // 0.3 m/s (landing 0 of the public set) and a whole jump (push-off, the zero
+    // policy's flight, the landing law), each for at most `seconds`
+    let ground = vec![
+        measure_ground(
+            &robot,
+            JUMP,
+            &mut CompliantLanding::default(),
+            seconds,
+            "standing (landing law)",
+        )?,
+        measure_ground(
+            &robot,
+            LANDING,
+            &mut CompliantLanding::default(),
+            seconds,
+            "landing (landing law)",
+        )?,
+        measure_ground(
+            &robot,
+            JUMP,
+            &mut ZeroPolicy::new(&robot),
+            22.0,
+            "whole jump, 22 s (push-off, flight, landing)",
+        )?,
+    ];
     let no_proj = curve
         .iter()
         .find(|m| m.substeps == 1 && !m.momentum_projection)
@@ -178,6 +247,7 @@ pub fn run(robot: Robot, json: bool, seconds: f64) -> Result<()> {
         momentum_drift_no_projection: no_proj,
         curve,
         drift,
+        ground,
     };
     if json {
         println!("{}", serde_json::to_string(&report)?);
@@ -199,6 +269,19 @@ pub fn run(robot: Robot, json: bool, seconds: f64) -> Result<()> {
                 m.max_attitude_error_deg,
                 m.angular_momentum_drift,
                 m.self_collision_steps
+            );
+        }
+        println!(
+            "{:<46} {:>10} {:>9} {:>16}",
+            "on the ground (fast)", "steps/s", "us/step", "steps on ground"
+        );
+        for m in &report.ground {
+            println!(
+                "{:<46} {:>10.0} {:>9.1} {:>15.0}%",
+                m.label,
+                m.steps_per_s,
+                m.us_per_step,
+                m.on_ground_share * 100.0
             );
         }
     }

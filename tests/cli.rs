@@ -129,6 +129,15 @@ fn bench_json_reports_steps_per_second() {
     assert!(v["steps_per_s_no_self_collision"].as_f64().unwrap() > 0.0);
     assert!(v["max_attitude_error_deg"].as_f64().unwrap() >= 0.0);
     assert!(v["curve"].as_array().unwrap().len() >= 8);
+    // on the ground: standing all the time on it, the whole jump part of the time
+    let ground = v["ground"].as_array().unwrap();
+    assert_eq!(ground.len(), 3, "{ground:?}");
+    assert!(ground
+        .iter()
+        .all(|g| g["steps_per_s"].as_f64().unwrap() > 0.0));
+    assert_eq!(ground[0]["on_ground_share"].as_f64(), Some(1.0));
+    let jump = ground[2]["on_ground_share"].as_f64().unwrap();
+    assert!(jump > 0.0 && jump < 1.0, "{jump}");
 }
 
 #[test]

@@ -405,9 +405,7 @@ impl Stepper {
             // a hop's push-off decides every control step while the robot stands, and
             // tucks the legs in after the liftoff
             if let Some(mut push) = self.takeoff.take() {
-                let s = self.sensed().clone();
-                let t = push.targets(&s);
-                self.decide(t);
+                self.decide_by(&mut push);
                 self.takeoff = Some(push);
                 return self.advance();
             }
@@ -415,19 +413,22 @@ impl Stepper {
         if !self.flying() {
             // on the ground the landing law decides, every control step
             if let Some(mut law) = self.landing.take() {
-                let s = self.sensed().clone();
-                let t = law.targets(&s);
-                self.decide(t);
+                self.decide_by(&mut law);
                 self.landing = Some(law);
                 return self.advance();
             }
         }
         if self.decision_due() {
-            let s = self.sensed().clone();
-            let t = controller.targets(&s);
-            self.decide(t);
+            self.decide_by(controller);
         }
         self.advance()
+    }
+
+    /// A decision by a controller, from what it senses now.
+    fn decide_by(&mut self, controller: &mut dyn Controller) {
+        let s = self.sensed().clone();
+        let t = controller.targets(&s);
+        self.decide(t);
     }
 
     /// One control step with the decision held: the decided targets enter the latency
