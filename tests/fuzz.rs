@@ -13,7 +13,7 @@ use std::sync::OnceLock;
 use astrodog_ppo::{Ppo, PpoConfig};
 use astrodog_sim::{Robot, Scenario, Script, Sim};
 use astrodog_train::{PolicyController, TrainConfig};
-use common::repo;
+use common::{files, repo};
 use proptest::prelude::*;
 
 /// One edit of a file's bytes.
@@ -145,16 +145,6 @@ fn robot() -> &'static Robot {
 
 fn read(p: &str) -> Vec<u8> {
     std::fs::read(repo(p)).unwrap()
-}
-
-fn files(dir: &str, ext: &str) -> Vec<PathBuf> {
-    let mut v: Vec<PathBuf> = std::fs::read_dir(repo(dir))
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|x| x == ext))
-        .collect();
-    v.sort();
-    v
 }
 
 /// A scenario as `run` takes it: parsed, its start built, the simulator created.

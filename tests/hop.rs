@@ -207,12 +207,7 @@ fn run_and_eval_report_the_hop() {
 #[test]
 fn the_public_hop_set_takes_off_flies_and_lands() {
     let robot = robot();
-    let mut files: Vec<_> = std::fs::read_dir(repo("tests/scenarios/eval/hop"))
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
-        .collect();
-    files.sort();
+    let files = common::files("tests/scenarios/eval/hop", "toml");
     assert_eq!(files.len(), 50);
     let outcomes: Vec<(bool, f64, f64)> = files
         .par_iter()

@@ -114,12 +114,7 @@ fn a_robot_that_tips_onto_its_hips_or_never_comes_down_has_not_landed() {
 
 #[test]
 fn the_public_landing_set_lands_in_both_fidelities() {
-    let mut files: Vec<_> = std::fs::read_dir(repo("tests/scenarios/eval/landing"))
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
-        .collect();
-    files.sort();
+    let files = common::files("tests/scenarios/eval/landing", "toml");
     assert_eq!(files.len(), 50);
     for fidelity in [Fidelity::Fast, Fidelity::Accurate] {
         let landed = files

@@ -13,12 +13,7 @@ use rayon::prelude::*;
 /// Successes and episodes of a policy on an evaluation set.
 fn evaluate(policy: &str, set: &str, fidelity: Fidelity) -> (usize, usize) {
     let robot = robot();
-    let mut files: Vec<_> = std::fs::read_dir(repo(&format!("tests/scenarios/eval/{set}")))
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
-        .collect();
-    files.sort();
+    let files = common::files(&format!("tests/scenarios/eval/{set}"), "toml");
     assert!(!files.is_empty(), "no scenarios in the {set} set");
     let path = repo(&format!("policies/{policy}.safetensors"));
     let wins = files

@@ -181,7 +181,7 @@ impl TakeoffPlan {
             p - Vector3::z() * drop
         });
         let centroid = under.iter().sum::<Vector3<f64>>() / 4.0;
-        let com = com_in_trunk(robot, &stance);
+        let com = robot.centre_of_mass(&stance);
         // a push outside the friction cone cannot be made: refused before the legs are
         // asked to lean that far (equal heights at liftoff and touchdown here; the
         // plan below is checked again)
@@ -265,18 +265,6 @@ impl TakeoffPlan {
     ) -> Result<[f64; NUM_JOINTS], String> {
         solve_feet(robot, &foot_indices(robot)?, feet, guess)
     }
-}
-
-/// The centre of mass in the trunk frame in pose `q` (m).
-pub fn com_in_trunk(robot: &Robot, q: &[f64; NUM_JOINTS]) -> Vector3<f64> {
-    let fk = robot.forward_kinematics(q);
-    let sum: Vector3<f64> = robot
-        .links
-        .iter()
-        .zip(&fk)
-        .map(|(l, p)| p.transform_point(&l.inertial.com) * l.inertial.mass)
-        .sum();
-    sum / robot.total_mass()
 }
 
 /// How far a leg reaches from its thigh joint (m): to the bottom of its foot with the

@@ -401,17 +401,30 @@ impl Robot {
     pub fn standing_heights(&self, q: &[f64; NUM_JOINTS]) -> (f64, f64) {
         let poses = self.forward_kinematics(q);
         let mut lowest = f64::INFINITY;
-        let mut com = Vector3::zeros();
         for (link, pose) in self.links.iter().zip(&poses) {
-            com += pose.transform_point(&link.inertial.com) * link.inertial.mass;
             for g in &link.collision {
                 if let Shape::Sphere { radius } = g.shape {
                     lowest = lowest.min(pose.mul(&g.origin).translation.z - radius);
                 }
             }
         }
-        let com = com / self.total_mass();
-        (-lowest, com.z - lowest)
+        (-lowest, self.com_of(&poses).z - lowest)
+    }
+
+    /// The centre of mass in the root (trunk) frame in pose `q` (m).
+    pub fn centre_of_mass(&self, q: &[f64; NUM_JOINTS]) -> Vector3<f64> {
+        self.com_of(&self.forward_kinematics(q))
+    }
+
+    /// The centre of mass of the links at `poses` (root frame).
+    fn com_of(&self, poses: &[Pose]) -> Vector3<f64> {
+        let sum: Vector3<f64> = self
+            .links
+            .iter()
+            .zip(poses)
+            .map(|(l, p)| p.transform_point(&l.inertial.com) * l.inertial.mass)
+            .sum();
+        sum / self.total_mass()
     }
 
     /// Total mass (kg).
