@@ -137,7 +137,7 @@ fn record_file(
         urdf: args.episode.urdf.display().to_string(),
     };
     let mut recorder = Recorder::create(output, &robot, &sc, &meta)?;
-    let mut meter = EpisodeMeter::new(&sc, &robot);
+    let mut meter = EpisodeMeter::for_frames(&sc, &robot);
     for (frame, reward) in traj.frames.iter().zip(&traj.rewards) {
         meter.add(frame, reward.get("total").copied().unwrap_or(0.0));
         recorder.log_frame(&robot, &StepRecord { frame, reward })?;

@@ -120,6 +120,39 @@ fn an_uneven_push_leaves_the_trunk_tumbling() {
 }
 
 #[test]
+fn the_push_off_knows_the_nominal_robot_alone() {
+    // model errors change the simulated robot; the push-off, its plan and the hop's
+    // commanded velocity stay those of the nominal robot the controller is told of
+    let text = std::fs::read_to_string(repo("tests/scenarios/hop.toml")).unwrap();
+    let sc = Scenario::from_toml(
+        &format!(
+            "{text}\n[perturb]\nmass_scale = 1.2\ninertia_scale = 0.9\n\
+             trunk_com_offset_m = [0.03, 0.0, -0.01]\npayload_kg = 1.0\n"
+        ),
+        "hop",
+    )
+    .unwrap();
+    let nominal = robot();
+    let simulated = sc.perturb.apply_to(&nominal).unwrap();
+    let sim = sc.build_sim(&nominal, None).unwrap();
+    assert!((sim.robot().total_mass() - simulated.total_mass()).abs() < 1e-9);
+    assert!((sim.model().total_mass() - nominal.total_mass()).abs() < 1e-9);
+    let stepper = Stepper::new(sim, sc.clone(), RewardConfig::default(), 1);
+    let told = sc.takeoff_plan(&nominal).unwrap();
+    assert_eq!(stepper.takeoff_plan(), told.as_ref());
+    assert_ne!(
+        told,
+        sc.takeoff_plan(&simulated).unwrap(),
+        "COM error moves the plan"
+    );
+    let (s, _) = fly(&sc, &mut ZeroPolicy::new(&nominal));
+    assert_eq!(
+        hop_of(&s).commanded_velocity_mps,
+        <[f64; 3]>::from(told.unwrap().velocity)
+    );
+}
+
+#[test]
 fn a_whole_jump_pushes_off_rights_itself_lands_and_comes_to_rest() {
     let robot = robot();
     let sc = hop("");

@@ -2,7 +2,7 @@
 
 use std::collections::BTreeMap;
 
-use astrodog_sim::{Frame, Result, Scenario, Sim, SimError, NUM_JOINTS};
+use astrodog_sim::{Frame, Result, Scenario, Sim, SimError, TakeoffPlan, NUM_JOINTS};
 use serde::Serialize;
 
 use crate::controller::Controller;
@@ -122,7 +122,13 @@ pub fn run_stepper(
     sinks: &mut [&mut dyn FrameSink],
 ) -> Result<EpisodeSummary> {
     let sc = stepper.scenario().clone();
-    let mut meter = EpisodeMeter::new(&sc, stepper.sim().robot());
+    let sim = stepper.sim();
+    let mut meter = EpisodeMeter::new(
+        &sc,
+        sim.model(),
+        stepper.takeoff_plan(),
+        sim.robot().total_mass(),
+    );
     let mut frame = stepper.sim().frame();
     for i in 0..=sc.num_steps() {
         let terms = if i > 0 {
@@ -172,8 +178,23 @@ pub struct EpisodeMeter {
 }
 
 impl EpisodeMeter {
-    /// A meter for a scenario's episode of a robot.
-    pub fn new(scenario: &Scenario, robot: &astrodog_sim::Robot) -> Self {
+    /// A meter for a scenario's episode from frames alone (a trajectory file, another
+    /// simulator's): `robot` is the nominal model; the hop's plan is computed from it
+    /// and the simulated mass from the scenario's model errors.
+    pub fn for_frames(scenario: &Scenario, robot: &astrodog_sim::Robot) -> Self {
+        let plan = scenario.takeoff_plan(robot).ok().flatten();
+        let mass = scenario.perturb.simulated_mass(robot);
+        Self::new(scenario, robot, plan.as_ref(), mass)
+    }
+
+    /// A meter for a scenario's episode of a robot (`robot` the nominal model, the
+    /// links' names): `plan` a hop's takeoff plan, `mass` the simulated robot's (kg).
+    pub fn new(
+        scenario: &Scenario,
+        robot: &astrodog_sim::Robot,
+        plan: Option<&TakeoffPlan>,
+        mass: f64,
+    ) -> Self {
         let sc = scenario;
         Self {
             goal: sc.goal(),
@@ -197,7 +218,7 @@ impl EpisodeMeter {
             window: (0, 0.0, 0.0, 0),
             feet_under: 0,
             touchdown: TouchdownMeter::new(sc, robot),
-            hop: HopMeter::new(sc, robot),
+            hop: HopMeter::new(sc, plan, mass),
         }
     }
 

@@ -6,7 +6,9 @@
 
 use std::collections::VecDeque;
 
-use astrodog_sim::{attitude::Goal, Perturbation, Phase, Result, Robot, Scenario, Sim, NUM_JOINTS};
+use astrodog_sim::{
+    attitude::Goal, Perturbation, Phase, Result, Robot, Scenario, Sim, TakeoffPlan, NUM_JOINTS,
+};
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -176,6 +178,8 @@ pub struct Stepper {
     landing: Option<CompliantLanding>,
     /// A hop's push-off: drives the joints while the robot stands (its stance).
     takeoff: Option<Takeoff>,
+    /// The hop's plan (of the nominal robot), kept after the push-off hands over.
+    plan: Option<TakeoffPlan>,
     /// The flight controller's landing hold.
     hold: Hold,
     /// Whether the last control step ended in the stance.
@@ -197,24 +201,27 @@ impl Stepper {
             p.attitude_bias_deg.map(f64::to_radians),
         ));
         let q0 = sim.joint_positions();
-        let feet = FEET
-            .iter()
-            .filter_map(|n| sim.robot().link_index(n))
-            .collect();
-        let takeoff = Takeoff::for_scenario(&scenario, sim.robot());
+        // the controllers know the nominal robot alone, not the scenario's model errors
+        let model = sim.model();
+        let feet = FEET.iter().filter_map(|n| model.link_index(n)).collect();
+        let plan = scenario.takeoff_plan(model).ok().flatten();
+        let takeoff = plan
+            .as_ref()
+            .and_then(|p| Takeoff::for_scenario(&scenario, p, model));
         // a hop lands a flight time after its push, which lasts about v / a
-        let landing_s = match takeoff.as_ref().map(Takeoff::plan) {
+        let landing_s = match &plan {
             Some(p) => p.velocity.norm() / p.accel_mps2 + p.flight_s,
             None => predicted_touchdown_s(&sim, &scenario).unwrap_or(scenario.duration_s),
         };
         Self {
             standing: sim.phase() == Some(Phase::Stance),
             reach: if takeoff.is_some() {
-                astrodog_sim::hop::leg_reach(sim.robot())
+                astrodog_sim::hop::leg_reach(model)
             } else {
                 0.0
             },
             takeoff,
+            plan,
             hold: Hold::default(),
             landing_s,
             landing: scenario.ground.is_some().then(CompliantLanding::default),
@@ -276,9 +283,9 @@ impl Stepper {
             self.scenario.control_hz,
             hold.seconds,
         );
-        self.hold_targets = hold.pose.targets(self.sim.robot());
+        self.hold_targets = hold.pose.targets(self.sim.model());
         self.steering = (hold.pose == HoldPose::Steer && self.hold_from != usize::MAX)
-            .then(|| Steering::for_scenario(self.sim.robot(), &self.scenario));
+            .then(|| Steering::for_scenario(self.sim.model(), &self.scenario));
     }
 
     /// The simulator.
@@ -289,6 +296,11 @@ impl Stepper {
     /// The scenario (with the perturbation in force).
     pub fn scenario(&self) -> &Scenario {
         &self.scenario
+    }
+
+    /// The hop's takeoff plan, of the nominal robot (None without a `[hop]`).
+    pub fn takeoff_plan(&self) -> Option<&TakeoffPlan> {
+        self.plan.as_ref()
     }
 
     /// The perturbation in force.
@@ -497,7 +509,7 @@ impl Stepper {
         let Some(g) = self.scenario.ground.as_ref() else {
             return true;
         };
-        let robot = self.sim.robot();
+        let robot = self.sim.model();
         (0..4).all(|i| {
             astrodog_sim::hop::thigh_index(robot, i)
                 .is_none_or(|k| g.height_of(&self.sim.link_pose(k).0) > self.reach)

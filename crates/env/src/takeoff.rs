@@ -43,9 +43,9 @@ pub struct Takeoff {
 }
 
 impl Takeoff {
-    /// The push-off of a scenario's hop (None without a `[hop]`).
-    pub fn for_scenario(scenario: &Scenario, robot: &Robot) -> Option<Self> {
-        let plan = scenario.takeoff_plan(robot).ok()??;
+    /// The push-off of a scenario's hop by its plan (None without a `[hop]`); `robot`
+    /// is the nominal model (the plan's and the legs' kinematics).
+    pub fn for_scenario(scenario: &Scenario, plan: &TakeoffPlan, robot: &Robot) -> Option<Self> {
         let nominal = SimConfig::default();
         Some(Self {
             robot: robot.clone(),
@@ -54,7 +54,7 @@ impl Takeoff {
             lead_s: nominal.kd / nominal.kp,
             released: None,
             tucked: robot.nominal_pose(),
-            plan,
+            plan: plan.clone(),
         })
     }
 
@@ -163,14 +163,14 @@ pub struct HopMeter {
 }
 
 impl HopMeter {
-    /// A meter for a scenario's hop (None without a `[hop]`); `robot` is the simulated
-    /// one (its mass turns momentum into velocity).
-    pub fn new(scenario: &Scenario, robot: &Robot) -> Option<Self> {
-        let plan = scenario.takeoff_plan(robot).ok()??;
+    /// A meter for a scenario's hop (None without a `[hop]`): `plan` the push-off's (of
+    /// the nominal robot), `mass` the simulated robot's (it turns momentum into
+    /// velocity).
+    pub fn new(scenario: &Scenario, plan: Option<&TakeoffPlan>, mass: f64) -> Option<Self> {
         Some(Self {
             normal: scenario.ground.as_ref()?.unit_normal(),
-            mass: robot.total_mass(),
-            plan,
+            mass,
+            plan: plan?.clone(),
             start: None,
             lift: None,
             apex: f64::NEG_INFINITY,

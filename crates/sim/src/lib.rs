@@ -84,14 +84,20 @@ impl Scenario {
     }
 
     /// The one way every command builds a scenario's simulator: the robot with the
-    /// scenario's model errors, the drive with its gains, at its initial state.
-    /// `fidelity` overrides the scenario's own.
+    /// scenario's model errors, the drive with its gains, at its initial state; `robot`
+    /// stays the nominal model controllers are told of ([`Sim::model`]). `fidelity`
+    /// overrides the scenario's own.
     pub fn build_sim(&self, robot: &Robot, fidelity: Option<Fidelity>) -> Result<Sim> {
         let init = self.initial_state(robot)?;
-        Sim::new(
+        let sim = Sim::new(
             self.perturb.apply_to(robot)?,
             self.sim_config(fidelity),
             &init,
-        )
+        )?;
+        Ok(if self.perturb.changes_model() {
+            sim.with_model(robot.clone())
+        } else {
+            sim
+        })
     }
 }

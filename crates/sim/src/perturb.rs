@@ -89,6 +89,12 @@ impl Perturbation {
             || self.payload_kg != 0.0
     }
 
+    /// The total mass (kg) of `robot` under these model errors: every link's mass
+    /// scaled, the payload added (as [`Perturbation::apply_to`] builds it).
+    pub fn simulated_mass(&self, robot: &Robot) -> f64 {
+        robot.total_mass() * self.mass_scale + self.payload_kg
+    }
+
     /// Checks every value; `control_hz` is the rate the latency must be a whole number
     /// of steps of. The error is one line naming the field.
     pub fn validate(&self, control_hz: f64) -> std::result::Result<(), String> {
@@ -252,6 +258,7 @@ mod tests {
         };
         let r = p.apply_to(&robot).unwrap();
         assert!((r.total_mass() - (1.2 * robot.total_mass() + 1.0)).abs() < 1e-9);
+        assert!((p.simulated_mass(&robot) - r.total_mass()).abs() < 1e-9);
         let (t0, t1) = (&robot.links[0].inertial, &r.links[0].inertial);
         // first moment about the trunk origin: the scaled trunk at its moved COM, and
         // the payload contributing nothing

@@ -117,6 +117,9 @@ const GROUND: Group = Group::GROUP_32;
 /// The robot in flight (or, with a ground, on it).
 pub struct Sim {
     robot: Robot,
+    /// The nominal robot controllers are told of, where it differs from the simulated
+    /// one (a scenario's model errors); None: the same.
+    model: Option<Robot>,
     cfg: SimConfig,
     gravity: RVec,
     params: IntegrationParameters,
@@ -500,6 +503,7 @@ impl Sim {
                 cfg.gravity[2] as f32,
             ),
             robot,
+            model: None,
             params,
             pipeline: PhysicsPipeline::new(),
             islands: IslandManager::new(),
@@ -563,9 +567,23 @@ impl Sim {
         Ok(sim)
     }
 
-    /// The robot this simulator was built from.
+    /// The robot this simulator simulates (with a scenario's model errors).
     pub fn robot(&self) -> &Robot {
         &self.robot
+    }
+
+    /// The nominal robot: what a controller knows of the simulated one. It differs from
+    /// [`Sim::robot`] only under a scenario's model errors (mass, inertia, centre of
+    /// mass, payload), of which a controller is told nothing.
+    pub fn model(&self) -> &Robot {
+        self.model.as_ref().unwrap_or(&self.robot)
+    }
+
+    /// This simulator with `model` as the nominal robot a controller is told of
+    /// ([`Sim::model`]).
+    pub fn with_model(mut self, model: Robot) -> Self {
+        self.model = Some(model);
+        self
     }
 
     /// The settings in force.
