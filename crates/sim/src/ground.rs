@@ -1,8 +1,26 @@
 //! The asteroid's surface: a plane the robot's links collide with through rapier's
-//! contact solver (`[ground]` in a scenario). Without one the robot is in free flight.
+//! contact solver (`[ground]` in a scenario), strewn with rocks when it is rough (a
+//! rapier heightfield over the plane). Without one the robot is in free flight.
 
-use nalgebra::Vector3;
+use nalgebra::{UnitQuaternion, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
+
+/// Half the side (m) of the square patch of rocks of a rough ground, centred under the
+/// robot's start; beyond it the ground is the bare plane.
+pub const ROCK_FIELD_HALF_M: f64 = 4.0;
+/// The grid step (m) of the rocks' heightfield.
+pub const ROCK_CELL_M: f64 = 0.02;
+/// The share of the rock field's area the rocks cover (their footprints, overlaps
+/// counted once each).
+const ROCK_COVER: f64 = 0.3;
+/// A rock's height as a fraction of `roughness_m`, drawn uniformly from this range.
+const ROCK_HEIGHT: (f64, f64) = (0.3, 1.0);
+/// A rock's footprint radius as a multiple of its height, drawn uniformly.
+const ROCK_WIDTH: (f64, f64) = (1.5, 3.0);
+/// Clearance (m) between a rock's footprint and a link that starts near the ground.
+const ROCK_CLEARANCE_M: f64 = 0.06;
 
 /// A flat ground, level or sloped.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -21,6 +39,47 @@ pub struct Ground {
     /// Coulomb friction coefficient between a link and the ground.
     #[serde(default = "default_friction")]
     pub friction: f64,
+    /// The tallest rock (m) of a rough ground; 0 (the default) is a bare plane. Rocks
+    /// are half-ellipsoids standing on the plane ([`Rock`]), 0.3 to 1 of this tall and
+    /// 1.5 to 3 times as wide as tall, covering 30 % of a square of 8 m around the start.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub roughness_m: f64,
+    /// The rocks' stream: the same seed lays the same rocks.
+    #[serde(default, skip_serializing_if = "is_zero_u64")]
+    pub seed: u64,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
+}
+
+fn is_zero_u64(v: &u64) -> bool {
+    *v == 0
+}
+
+/// One rock of a rough ground: a half-ellipsoid standing on the plane, round in the
+/// plane, its axis along the plane's normal.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Rock {
+    /// The centre of its footprint (world frame, on the plane).
+    pub centre: [f64; 3],
+    /// Its footprint's radius (m).
+    pub radius_m: f64,
+    /// Its height above the plane (m).
+    pub height_m: f64,
+}
+
+impl Rock {
+    /// The rock's height (m) above the plane at the point of the plane at `offset`
+    /// (in the plane) from its centre; 0 outside its footprint.
+    pub fn height_at(&self, offset: f64) -> f64 {
+        let x = offset / self.radius_m;
+        if x >= 1.0 {
+            0.0
+        } else {
+            self.height_m * (1.0 - x * x).sqrt()
+        }
+    }
 }
 
 fn default_friction() -> f64 {
@@ -34,6 +93,8 @@ impl Default for Ground {
             normal: None,
             slope_deg: None,
             friction: default_friction(),
+            roughness_m: 0.0,
+            seed: 0,
         }
     }
 }
@@ -75,9 +136,130 @@ impl Ground {
                 self.friction
             ));
         }
+        if !(self.roughness_m.is_finite() && (0.0..=0.3).contains(&self.roughness_m)) {
+            return Err(format!(
+                "ground.roughness_m = {} must be in [0, 0.3] (m, the tallest rock)",
+                self.roughness_m
+            ));
+        }
+        if self.roughness_m > 0.0 && self.roughness_m < 2.0 * ROCK_CELL_M / ROCK_WIDTH.0 {
+            return Err(format!(
+                "ground.roughness_m = {} is below what the rocks' {} m grid can show \
+                 (0 for a bare plane, or at least {:.3})",
+                self.roughness_m,
+                ROCK_CELL_M,
+                2.0 * ROCK_CELL_M / ROCK_WIDTH.0
+            ));
+        }
         Ok(())
     }
 
+    /// The rotation that takes the world's y axis to the plane's normal: the frame of
+    /// the rocks' heightfield (rapier's heightfields stand along their y axis), whose x
+    /// and z axes lie in the plane.
+    pub fn plane_frame(&self) -> UnitQuaternion<f64> {
+        UnitQuaternion::rotation_between(&Vector3::y(), &self.unit_normal())
+            .unwrap_or_else(UnitQuaternion::identity)
+    }
+
+    /// The point of the plane under `p` (along the normal).
+    pub fn foot_of(&self, p: &Vector3<f64>) -> Vector3<f64> {
+        p - self.unit_normal() * self.height_of(p)
+    }
+
+    /// The rocks of a rough ground (none on a bare plane), drawn from `seed` over the
+    /// square of side 2 [`ROCK_FIELD_HALF_M`] centred on the plane under `centre`, in
+    /// the plane's frame ([`Ground::plane_frame`]); a rock whose footprint comes within
+    /// 6 cm of a point in `clear` (the robot's links that start near the ground) is left
+    /// out, so that nothing starts inside a rock.
+    pub fn rocks(&self, centre: &Vector3<f64>, clear: &[Vector3<f64>]) -> Vec<Rock> {
+        if self.roughness_m <= 0.0 {
+            return Vec::new();
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(self.seed);
+        let (frame, c0) = (self.plane_frame(), self.foot_of(centre));
+        let (eu, ew) = (frame * Vector3::x(), frame * Vector3::z());
+        let h = ROCK_FIELD_HALF_M;
+        // the mean footprint area of a rock, for the count that covers ROCK_COVER
+        let mean = |(a, b): (f64, f64), k: i32| {
+            (b.powi(k + 1) - a.powi(k + 1)) / ((k + 1) as f64 * (b - a))
+        };
+        let mean_r2 = mean(ROCK_HEIGHT, 2) * mean(ROCK_WIDTH, 2) * self.roughness_m.powi(2);
+        let count =
+            (ROCK_COVER * (2.0 * h).powi(2) / (std::f64::consts::PI * mean_r2)).round() as usize;
+        let clear: Vec<Vector3<f64>> = clear.iter().map(|p| self.foot_of(p)).collect();
+        (0..count)
+            .filter_map(|_| {
+                let height = self.roughness_m * rng.random_range(ROCK_HEIGHT.0..ROCK_HEIGHT.1);
+                let radius = height * rng.random_range(ROCK_WIDTH.0..ROCK_WIDTH.1);
+                let (u, w) = (rng.random_range(-h..h), rng.random_range(-h..h));
+                let at = c0 + eu * u + ew * w;
+                clear
+                    .iter()
+                    .all(|p| (p - at).norm() > radius + ROCK_CLEARANCE_M)
+                    .then_some(Rock {
+                        centre: at.into(),
+                        radius_m: radius,
+                        height_m: height,
+                    })
+            })
+            .collect()
+    }
+}
+
+/// The rocks' heightfield: heights (m above the plane; the bare plane 1 mm below it, so
+/// that off the rocks the plane alone meets the links) on a square grid of
+/// [`ROCK_CELL_M`] over the rock field centred under `centre`, in rapier's layout
+/// (row i along the frame's z, column j along its x, the rows of each column
+/// together). Returns the points per side and the heights.
+pub(crate) fn rock_grid(
+    ground: &Ground,
+    rocks: &[Rock],
+    centre: &Vector3<f64>,
+) -> (usize, Vec<f64>) {
+    let half = ROCK_FIELD_HALF_M;
+    let n = (2.0 * half / ROCK_CELL_M).round() as usize + 1;
+    let mut heights = vec![-1e-3_f64; n * n];
+    let (frame, c0) = (ground.plane_frame(), ground.foot_of(centre));
+    let (eu, ew) = (frame * Vector3::x(), frame * Vector3::z());
+    let index = |v: f64| ((v + half) / ROCK_CELL_M).clamp(0.0, (n - 1) as f64);
+    for r in rocks {
+        let d = Vector3::from(r.centre) - c0;
+        let (u, w) = (d.dot(&eu), d.dot(&ew));
+        let (j0, j1) = (
+            index(u - r.radius_m).floor() as usize,
+            index(u + r.radius_m).ceil() as usize,
+        );
+        let (i0, i1) = (
+            index(w - r.radius_m).floor() as usize,
+            index(w + r.radius_m).ceil() as usize,
+        );
+        for j in j0..=j1 {
+            for i in i0..=i1 {
+                let (gu, gw) = (
+                    -half + j as f64 * ROCK_CELL_M,
+                    -half + i as f64 * ROCK_CELL_M,
+                );
+                let h = r.height_at(((gu - u).powi(2) + (gw - w).powi(2)).sqrt());
+                let cell = &mut heights[i + j * n];
+                *cell = (*cell).max(h);
+            }
+        }
+    }
+    (n, heights)
+}
+
+/// The height (m) of a rough ground above its plane at the point of the plane under
+/// `p`: the tallest of the rocks there (0 off every rock).
+pub fn rock_height(ground: &Ground, rocks: &[Rock], p: &Vector3<f64>) -> f64 {
+    let at = ground.foot_of(p);
+    rocks
+        .iter()
+        .map(|r| r.height_at((at - Vector3::from(r.centre)).norm()))
+        .fold(0.0, f64::max)
+}
+
+impl Ground {
     /// The plane's unit upward normal.
     pub fn unit_normal(&self) -> Vector3<f64> {
         match (self.normal, self.slope_deg) {

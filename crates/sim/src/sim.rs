@@ -13,6 +13,7 @@ use crate::attitude;
 use crate::config::{SelfCollision, SimConfig};
 use crate::error::{Result, SimError};
 use crate::frame::{Frame, GroundContact, Phase, SelfContact, REST_SPEED_MPS};
+use crate::ground::{rock_grid, Ground, Rock, ROCK_FIELD_HALF_M};
 use crate::robot::{Inertial, Robot, NUM_JOINTS};
 
 /// How close (m) a link's contact point must be to the ground to count as touching
@@ -154,6 +155,10 @@ pub struct Sim {
     collider_link: HashMap<ColliderHandle, (usize, usize)>,
     /// The ground's collider, if there is a ground.
     ground_collider: Option<ColliderHandle>,
+    /// The rocks' heightfield on a rough ground.
+    rock_collider: Option<ColliderHandle>,
+    /// The rocks of a rough ground (empty on a bare plane).
+    rocks: Vec<Rock>,
     /// Links that touched the ground in this control step (ascending).
     ground_links: Vec<usize>,
     /// The robot's feet: its leaf links.
@@ -525,6 +530,8 @@ impl Sim {
             joint_link,
             collider_link,
             ground_collider,
+            rock_collider: None,
+            rocks: Vec::new(),
             ground_links: Vec::new(),
             feet: (0..robot_links)
                 .filter(|&i| !parents.contains(&Some(i)))
@@ -548,6 +555,9 @@ impl Sim {
             speed_clamps: 0,
             cfg,
         };
+        if let Some(g) = sim.cfg.ground.clone().filter(|g| g.roughness_m > 0.0) {
+            sim.lay_rocks(&g, &Vector3::from(init.base_pos));
+        }
         // Initial body rate: a rigid rotation of the whole robot about its centre of mass.
         let w_world = att * Vector3::from(init.body_rate);
         let states = sim.link_states();
@@ -1250,10 +1260,67 @@ impl Sim {
     /// Adds the links touching the ground (a contact point within [`GROUND_TOUCH_M`],
     /// or one that pushed) and the ground's normal impulse in this physics step to the
     /// control step's report; whether the ground acted on the robot.
-    fn note_ground_contacts(&mut self) -> bool {
-        let Some(gh) = self.ground_collider else {
-            return false;
+    /// Lays a rough ground's rocks around the plane under `centre` (the start): a
+    /// heightfield on the ground's body, in the ground's collision groups, clear of the
+    /// links that start near the ground.
+    fn lay_rocks(&mut self, g: &Ground, centre: &Vector3<f64>) {
+        let Some(body) = self
+            .ground_collider
+            .and_then(|h| self.colliders.get(h))
+            .and_then(|c| c.parent())
+        else {
+            return;
         };
+        let near = g.roughness_m + 0.15;
+        let clear: Vec<Vector3<f64>> = (0..self.robot.links.len())
+            .map(|k| self.link_pose(k).0)
+            .filter(|p| g.height_of(p) < near)
+            .collect();
+        self.rocks = g.rocks(centre, &clear);
+        let (n, heights) = rock_grid(g, &self.rocks, centre);
+        let side = (2.0 * ROCK_FIELD_HALF_M) as f32;
+        let shape = SharedShape::heightfield(
+            rapier3d::parry::utils::Array2::new(n, n, heights.iter().map(|&h| h as f32).collect()),
+            RVec::new(side, 1.0, side),
+        );
+        let (q, c0) = (g.plane_frame(), g.foot_of(centre));
+        let groups = InteractionGroups::new(GROUND, Group::ALL, InteractionTestMode::And);
+        let collider = ColliderBuilder::new(shape)
+            .position(RPose::from_parts(
+                RVec::new(c0.x as f32, c0.y as f32, c0.z as f32),
+                RRot::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32),
+            ))
+            .friction(g.friction as f32)
+            .friction_combine_rule(CoefficientCombineRule::Max)
+            .collision_groups(groups)
+            .solver_groups(groups)
+            .build();
+        self.rock_collider = Some(self.colliders.insert_with_parent(
+            collider,
+            body,
+            &mut self.bodies,
+        ));
+    }
+
+    /// The rocks of a rough ground (empty on a bare plane or without a ground).
+    pub fn rocks(&self) -> &[Rock] {
+        &self.rocks
+    }
+
+    fn note_ground_contacts(&mut self) -> bool {
+        let mut acted = false;
+        for gh in [self.ground_collider, self.rock_collider]
+            .into_iter()
+            .flatten()
+        {
+            acted |= self.note_contacts_with(gh);
+        }
+        acted
+    }
+
+    /// Adds the links touching one of the ground's colliders and its impulse; whether
+    /// it pushed.
+    fn note_contacts_with(&mut self, gh: ColliderHandle) -> bool {
         let mut acted = false;
         for pair in self.narrow_phase.contact_pairs_with(gh) {
             let other = if pair.collider1 == gh {
