@@ -100,7 +100,8 @@ fn record_episode(
 }
 
 /// Records a trajectory file's frames against the scenario, measured as `run` measures
-/// an episode.
+/// an episode, on the scenario's ground (a rough one's rocks laid by a simulator built
+/// from the scenario).
 #[cfg(feature = "record")]
 fn record_file(
     args: &RecordArgs,
@@ -137,6 +138,9 @@ fn record_file(
         urdf: args.episode.urdf.display().to_string(),
     };
     let mut recorder = Recorder::create(output, &robot, &sc, &meta)?;
+    // a rough ground's rocks, as a simulator of the scenario lays them (they depend on
+    // the robot's start, so they come from a built one)
+    recorder.log_rocks(sc.build_sim(&robot, None)?.rocks())?;
     let mut meter = EpisodeMeter::for_frames(&sc, &robot);
     for (frame, reward) in traj.frames.iter().zip(&traj.rewards) {
         meter.add(frame, reward.get("total").copied().unwrap_or(0.0));

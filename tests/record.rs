@@ -178,6 +178,12 @@ fn a_landing_records_the_ground_its_contacts_force_phase_and_touchdown() {
     ] {
         assert!(paths.iter().any(|q| q == p), "no {p} in {paths:?}");
     }
+    assert!(
+        !paths
+            .iter()
+            .any(|q| q.starts_with("/robot/ground_plane/rock")),
+        "a bare slope has no rocks: {paths:?}"
+    );
     // the plane, logged once: its z axis is the slope's normal, its origin on the plane
     let plane = r.transforms("/robot/ground_plane");
     assert_eq!(plane.len(), 1, "{plane:?}");
@@ -531,5 +537,93 @@ fn record_of_a_trajectory_file_logs_what_simulating_it_logs() {
     assert!(!out.exists());
     for p in [&json, &bare, &sim_rrd, &run_rrd, &bare_rrd, &other, &broken] {
         let _ = std::fs::remove_file(p);
+    }
+}
+
+/// Asserts that a recording shows `want`, the rocks a simulator laid: one ellipsoid a
+/// rock under the ground plane's entity, centred on the plane at the rock's centre, of
+/// half-sizes (radius, radius, height) along the plane's axes (z the normal), and the
+/// bed that hides their lower halves.
+fn assert_rocks_recorded(rrd: &Path, want: &[astrodog_sim::Rock], n: nalgebra::Vector3<f64>) {
+    let r = LoadedRecording::open(rrd).expect("rerun loads the recording");
+    let paths = r.entity_paths();
+    for p in [
+        "/robot/ground_plane",
+        "/robot/ground_plane/rocks",
+        "/robot/ground_plane/rock_bed",
+    ] {
+        assert!(paths.iter().any(|q| q == p), "no {p} in {paths:?}");
+    }
+    let plane = r.transforms("/robot/ground_plane");
+    assert_eq!(plane.len(), 1, "{plane:?}");
+    let (_, t, q) = plane[0];
+    let rot = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+        q[3] as f64,
+        q[0] as f64,
+        q[1] as f64,
+        q[2] as f64,
+    ));
+    assert!((rot * nalgebra::Vector3::z() - n).norm() < 1e-6, "{q:?}");
+    let origin = nalgebra::Vector3::new(t[0] as f64, t[1] as f64, t[2] as f64);
+    let rows = r.ellipsoids("/robot/ground_plane/rocks");
+    assert_eq!(rows.len(), 1, "the rocks logged once");
+    let got = &rows[0].1;
+    assert_eq!(got.len(), want.len(), "one ellipsoid a rock");
+    for (k, ((c, half), w)) in got.iter().zip(want).enumerate() {
+        assert!(c[2].abs() < 1e-6, "rock {k} centred on the plane: {c:?}");
+        let world = origin + rot * nalgebra::Vector3::new(c[0] as f64, c[1] as f64, c[2] as f64);
+        assert!(
+            (world - nalgebra::Vector3::from(w.centre)).norm() < 1e-5,
+            "rock {k}: recorded at {world:?}, laid at {:?}",
+            w.centre
+        );
+        let (radius, height) = (w.radius_m as f32, w.height_m as f32);
+        assert_eq!(*half, [radius, radius, height], "rock {k}");
+    }
+}
+
+#[test]
+fn a_rough_ground_records_its_rocks_simulated_and_from_a_trajectory_file() {
+    let scenario = shortened("hop_rough", 0.25);
+    let sc = astrodog_sim::Scenario::from_file(&scenario).expect("loads");
+    let sim = sc
+        .build_sim(&astrodog_sim::Robot::a1(), None)
+        .expect("builds");
+    let want = sim.rocks().to_vec();
+    assert!(want.len() > 100, "a rough ground: {} rocks", want.len());
+    let n = sc.ground.as_ref().expect("a ground").unit_normal();
+
+    // an episode simulated by `astrodog record`: the simulator's own rocks
+    let rrd = tmp("rough.rrd");
+    let o = astrodog(&[
+        "record",
+        "--scenario",
+        s(&scenario),
+        "--policy",
+        "zero",
+        "--out",
+        s(&rrd),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_rocks_recorded(&rrd, &want, n);
+
+    // a trajectory file of `astrodog run`: the rocks of a simulator built from the scenario
+    let json = tmp("rough.json");
+    let from_file = tmp("rough_file.rrd");
+    let o = astrodog(&["run", "--scenario", s(&scenario), "--out", s(&json)]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = astrodog(&[
+        "record",
+        "--scenario",
+        s(&scenario),
+        "--trajectory",
+        s(&json),
+        "--out",
+        s(&from_file),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_rocks_recorded(&from_file, &want, n);
+    for f in [&rrd, &json, &from_file] {
+        let _ = std::fs::remove_file(f);
     }
 }

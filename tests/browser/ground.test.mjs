@@ -1,11 +1,13 @@
 // A landing in the page: the scenario's ground drawn tilted by its normal in place of
 // the generic grid, the trunk's path, the links on the ground highlighted, and the HUD's
-// phase, contacts and force, and the touchdown verdict of the episode's summary.
+// phase, contacts and force, and the touchdown verdict of the episode's summary; a rough
+// ground's rocks drawn on it, live and in a trajectory file.
 import { test, before, after } from 'node:test';
 import assert from 'node:assert/strict';
-import { mkdirSync } from 'node:fs';
+import { mkdirSync, mkdtempSync, readFileSync, rmSync } from 'node:fs';
+import { tmpdir } from 'node:os';
 import path from 'node:path';
-import { openBrowser, shotDir, startServer, stateOf, waitFor } from './lib.mjs';
+import { openBrowser, runTrajectory, shotDir, startServer, stateOf, waitFor } from './lib.mjs';
 
 let server;
 let url;
@@ -34,6 +36,7 @@ test('a landing on a slope shows the ground, the contacts, the phase and the tou
   const p = s.ground.point;
   assert.ok(Math.abs(p[0] * n[0] + p[1] * n[1] + (p[2] + 0.2817) * n[2]) < 1e-6, `point ${p}`);
   assert.equal(s.gridShown, false, 'the ground replaces the generic grid');
+  assert.equal(s.ground.rocks, 0, 'a bare slope has no rocks');
 
   s = await waitFor(page, (s) => s.ended && s.mode === 'done', 'the landing to end', 60000);
   const td = s.summary.touchdown;
@@ -83,6 +86,54 @@ test('a landing on a slope shows the ground, the contacts, the phase and the tou
   assert.equal(s.gridShown, true);
   assert.equal(s.phase, null);
   assert.equal((await stateOf(page)).hudGround, null);
+  assert.deepEqual(pageErrors, [], 'no errors on the page');
+  assert.deepEqual(s.errors, [], 'no error messages from the server');
+});
+
+/** Asserts that the rocks drawn are `want` (as the server sent them) on the plane of normal `n`. */
+function assertRocksDrawn(drawn, want, n) {
+  assert.equal(drawn.length, want.length, 'one instance a rock');
+  const close = (a, b, tol) => Math.abs(a - b) <= tol * Math.max(1, Math.abs(b));
+  drawn.forEach((d, i) => {
+    const w = want[i];
+    const ok = [0, 1, 2].every((k) => close(d.centre[k], w.centre[k], 1e-5) && close(d.axis[k], n[k], 1e-5))
+      && close(d.radius_m, w.radius_m, 1e-5) && close(d.height_m, w.height_m, 1e-5);
+    assert.ok(ok, `rock ${i}: drawn ${JSON.stringify(d)}, sent ${JSON.stringify(w)}`);
+  });
+}
+
+test('a rough ground shows its rocks on the plane, live and in a trajectory file', async () => {
+  const { page, pageErrors } = browser;
+  // the rocks of an episode from the scenario's own start, as the server lists them
+  const scenarios = await (await fetch(new URL('/api/scenarios', url))).json();
+  const plane = scenarios.find((sc) => sc.id === 'hop_rough').ground_plane;
+  assert.ok(Array.isArray(plane.rocks) && plane.rocks.length > 100, `rocks listed: ${plane.rocks && plane.rocks.length}`);
+
+  await page.goto(`${url}?scenario=hop_rough&policy=zero&speed=10`);
+  let s = await waitFor(page, (s) => s.connected && s.mode === 'live' && s.t > 0 && s.ground, 'the rough ground to show');
+  assert.equal(s.ground.rocks, plane.rocks.length, 'every rock drawn');
+  assert.equal(s.gridShown, false);
+  assertRocksDrawn(await page.evaluate(() => window.astrodog.rocksDrawn()), plane.rocks, plane.normal);
+  mkdirSync(shotDir, { recursive: true });
+  await page.screenshot({ path: path.join(shotDir, 'serve-rocks.png') });
+
+  // a trajectory file of the scenario: the listing's ground, rocks and all
+  const dir = mkdtempSync(path.join(tmpdir(), 'astrodog-rocks-'));
+  try {
+    const text = readFileSync(runTrajectory(path.join(dir, 'hop_rough.json'), 'hop_rough'), 'utf8');
+    await page.evaluate((t) => window.astrodog.openText(t, 'hop_rough.json'), text);
+    s = await waitFor(page, (s) => s.source === 'file' && s.ground, 'the file on its rough ground');
+    assert.equal(s.ground.rocks, plane.rocks.length);
+    assertRocksDrawn(await page.evaluate(() => window.astrodog.rocksDrawn()), plane.rocks, plane.normal);
+  } finally {
+    rmSync(dir, { recursive: true, force: true });
+  }
+
+  // another scenario picked in the same page, on a bare plane 1 m down: no rocks left
+  await page.selectOption('#scenario', 'flight_landing');
+  s = await waitFor(page, (s) => s.source === 'live' && s.t > 0 && s.ground && Math.abs(s.ground.point[2] + 1) < 1e-9, 'a bare plane');
+  assert.equal(s.ground.rocks, 0);
+  assert.deepEqual(await page.evaluate(() => window.astrodog.rocksDrawn()), []);
   assert.deepEqual(pageErrors, [], 'no errors on the page');
   assert.deepEqual(s.errors, [], 'no error messages from the server');
 });

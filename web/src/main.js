@@ -244,6 +244,8 @@ window.astrodog = {
   },
   /** Indices of recorded frames with a self-collision. */
   collisionFrames: () => (app.episode ? app.episode.frames.flatMap((f, i) => (f.self_collisions.length ? [i] : [])) : []),
+  /** A rough ground's rocks as drawn (world base centre, radius, height, axis). */
+  rocksDrawn: () => (app.view ? app.view.rocksDrawn() : []),
   /** Indices of recorded frames with a link on the ground. */
   groundContactFrames: () => (app.episode ? app.episode.frames.flatMap((f, i) => (f.ground_contacts && f.ground_contacts.length ? [i] : [])) : []),
   seek,

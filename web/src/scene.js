@@ -1,7 +1,8 @@
 // The 3D view: the robot built from /api/robot (URDF primitives), posed from each
 // frame's link poses (its own, or forward kinematics for live frames); orbit camera,
 // grid, world axes and a target-attitude ghost; in a scenario with a ground, the ground
-// plane (tilted by its normal) with the links touching it highlighted; the trunk's path.
+// plane (tilted by its normal) with a rough ground's rocks on it and the links touching
+// it highlighted; the trunk's path.
 import * as THREE from 'three';
 import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
 import { posesOf } from './trajectory.js';
@@ -18,6 +19,8 @@ const TOUCH = new THREE.Color(0x3ddc84);
 /** Side of the square of ground drawn (m) and its grid's cells. */
 const GROUND_SIDE_M = 20;
 const GROUND_CELLS = 40;
+/** A rock's colour: a dusty grey-brown, darker than the ground. */
+const ROCK_COLOR = 0x7d7366;
 
 function linkKind(name) {
   for (const k of ['hip', 'thigh', 'calf', 'foot']) if (name.endsWith(k)) return k;
@@ -92,6 +95,12 @@ export class RobotView {
     this.ground.visible = false;
     this.scene.add(this.ground);
     this.groundShown = false;
+    // a rough ground's rocks, one instance each of a unit hemisphere standing on the
+    // ground's plane (its pole on the ground's z axis, the normal), scaled to the rock
+    this.rockGeometry = new THREE.SphereGeometry(1, 16, 6, 0, 2 * Math.PI, 0, Math.PI / 2).rotateX(Math.PI / 2);
+    this.rockMaterial = new THREE.MeshStandardMaterial({ color: ROCK_COLOR, roughness: 1, metalness: 0, flatShading: true });
+    this.rockMesh = null;
+    this.rocksFrom = null;
     this.touching = new Set();
 
     // the trunk's path over the episode
@@ -283,8 +292,8 @@ export class RobotView {
   }
 
   /**
-   * The scenario's ground (`{ point, normal }`, as the server sends it) drawn in place
-   * of the generic grid, or none (null).
+   * The scenario's ground (`{ point, normal, rocks }`, as the server sends it, `rocks`
+   * absent on a bare plane) drawn in place of the generic grid, or none (null).
    */
   setGround(plane) {
     this.groundShown = !!plane;
@@ -294,13 +303,68 @@ export class RobotView {
     const n = new THREE.Vector3(...plane.normal).normalize();
     this.ground.quaternion.setFromUnitVectors(new THREE.Vector3(0, 0, 1), n);
     this.ground.position.set(...plane.point);
+    this.ground.updateMatrixWorld();
+    this.setRocks(Array.isArray(plane.rocks) ? plane.rocks : []);
   }
 
-  /** The ground as drawn: its normal and a point of it, or null. */
+  /**
+   * Draws a rough ground's rocks (`{ centre, radius_m, height_m }`, the centre a world
+   * point of the plane) as half-ellipsoids on the ground drawn: one instanced mesh, its
+   * instances in the ground's frame. The list drawn last is kept as it is (a replay
+   * sets the same ground again).
+   */
+  setRocks(rocks) {
+    if (rocks === this.rocksFrom) return;
+    this.rocksFrom = rocks;
+    if (this.rockMesh) {
+      this.ground.remove(this.rockMesh);
+      this.rockMesh.dispose();
+      this.rockMesh = null;
+    }
+    if (!rocks.length) return;
+    const mesh = new THREE.InstancedMesh(this.rockGeometry, this.rockMaterial, rocks.length);
+    const toGround = this.ground.matrixWorld.clone().invert();
+    const m = new THREE.Matrix4();
+    const at = new THREE.Vector3();
+    const size = new THREE.Vector3();
+    const upright = new THREE.Quaternion();
+    rocks.forEach((r, i) => {
+      at.set(...r.centre).applyMatrix4(toGround);
+      size.set(r.radius_m, r.radius_m, r.height_m);
+      mesh.setMatrixAt(i, m.compose(at, upright, size));
+    });
+    mesh.instanceMatrix.needsUpdate = true;
+    mesh.computeBoundingSphere();
+    this.ground.add(mesh);
+    this.rockMesh = mesh;
+  }
+
+  /** The ground as drawn: its normal, a point of it and how many rocks, or null. */
   groundDrawn() {
     if (!this.groundShown) return null;
     const n = new THREE.Vector3(0, 0, 1).applyQuaternion(this.ground.quaternion);
-    return { normal: n.toArray(), point: this.ground.position.toArray() };
+    return { normal: n.toArray(), point: this.ground.position.toArray(), rocks: this.rockMesh ? this.rockMesh.count : 0 };
+  }
+
+  /**
+   * The rocks as drawn, in world coordinates, read back from the instanced mesh: each
+   * one's base centre, footprint radius, height and axis (the direction of its top).
+   */
+  rocksDrawn() {
+    if (!this.rockMesh || !this.groundShown) return [];
+    this.ground.updateMatrixWorld();
+    const m = new THREE.Matrix4();
+    const out = [];
+    for (let i = 0; i < this.rockMesh.count; i += 1) {
+      this.rockMesh.getMatrixAt(i, m);
+      m.premultiply(this.ground.matrixWorld);
+      const base = new THREE.Vector3(0, 0, 0).applyMatrix4(m);
+      const top = new THREE.Vector3(0, 0, 1).applyMatrix4(m).sub(base);
+      const rim = new THREE.Vector3(1, 0, 0).applyMatrix4(m).sub(base);
+      const height = top.length();
+      out.push({ centre: base.toArray(), radius_m: rim.length(), height_m: height, axis: top.divideScalar(height).toArray() });
+    }
+    return out;
   }
 
   setTrailCapacity(n) {

@@ -39,6 +39,12 @@ pub const GROUND: &str = "ground";
 /// The ground itself, in the 3D view: `/robot/ground_plane` (a slab and a grid on it,
 /// logged once, static).
 pub const GROUND_PLANE: &str = "ground_plane";
+/// Child of the ground plane's entity holding a rough ground's rocks (ellipsoids in the
+/// plane's frame, their upper halves above it; static).
+pub const ROCKS: &str = "rocks";
+/// Child of the ground plane's entity holding the opaque bed under the rocks that hides
+/// their lower halves (static).
+pub const ROCK_BED: &str = "rock_bed";
 /// Child of a link's entity holding the marker shown while it touches the ground.
 pub const GROUND_MARKER: &str = "ground_contact";
 

@@ -34,7 +34,7 @@ mod reader;
 mod recorder;
 
 pub use error::{RecordError, Result};
-pub use reader::LoadedRecording;
+pub use reader::{Ellipsoid, LoadedRecording};
 pub use recorder::{viewer_url, Output, Recorder, RecordingMeta, RecordingStats};
 
 /// The version of the Rerun SDK recordings are written with (`0.36.3`); open them with

@@ -9,12 +9,17 @@ use re_chunk::{Chunk, ChunkComponentSlicer};
 use re_entity_db::{EntityDb, StoreBundle};
 use re_log_channel::LogSource;
 use re_sdk::{StoreKind, TimelineName};
-use re_sdk_types::archetypes::{Clear, Points3D, Scalars, TextDocument, TextLog, Transform3D};
+use re_sdk_types::archetypes::{
+    Clear, Ellipsoids3D, Points3D, Scalars, TextDocument, TextLog, Transform3D,
+};
 
 use re_sdk_types::blueprint::archetypes::ViewBlueprint;
 
 use crate::error::{one_line, RecordError, Result};
 use crate::layout;
+
+/// An ellipsoid as logged: its centre and its half-sizes along its axes.
+pub type Ellipsoid = ([f32; 3], [f32; 3]);
 
 /// A recording file, loaded the way the viewer loads it.
 pub struct LoadedRecording {
@@ -171,6 +176,30 @@ impl LoadedRecording {
         )
         .into_iter()
         .filter_map(|(step, q)| Some((step, (*t.get(&step)?)?, q?)))
+        .collect()
+    }
+
+    /// The ellipsoids (`Ellipsoids3D`) logged to `entity`, by step (static data at the
+    /// static time): their centres and half-sizes, in the entity's frame.
+    pub fn ellipsoids(&self, entity: &str) -> Vec<(i64, Vec<Ellipsoid>)> {
+        let centres: BTreeMap<i64, Vec<[f32; 3]>> = self
+            .rows::<[f32; 3], _>(
+                entity,
+                Ellipsoids3D::descriptor_centers().component,
+                |v: &[[f32; 3]]| v.to_vec(),
+            )
+            .into_iter()
+            .collect();
+        self.rows::<[f32; 3], _>(
+            entity,
+            Ellipsoids3D::descriptor_half_sizes().component,
+            |v: &[[f32; 3]]| v.to_vec(),
+        )
+        .into_iter()
+        .map(|(step, sizes)| {
+            let c = centres.get(&step).cloned().unwrap_or_default();
+            (step, c.into_iter().zip(sizes).collect())
+        })
         .collect()
     }
 

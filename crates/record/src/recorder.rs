@@ -7,7 +7,8 @@ use std::time::Duration;
 
 use astrodog_env::{EpisodeSummary, FrameSink, StepRecord, TouchdownSummary};
 use astrodog_sim::{
-    Geometry, Ground, GroundContact, Robot, Scenario, Shape, Sim, SimError, JOINT_NAMES, NUM_JOINTS,
+    Geometry, Ground, GroundContact, Robot, Rock, Scenario, Shape, Sim, SimError, JOINT_NAMES,
+    NUM_JOINTS,
 };
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use re_sdk::{AsComponents, EntityPath, RecordingStream, RecordingStreamBuilder};
@@ -70,6 +71,9 @@ const GROUND_HALF_SIDE_M: f32 = 5.0;
 const GROUND_GRID_M: f32 = 0.5;
 /// Thickness of the slab drawn below the ground's surface (m).
 const GROUND_SLAB_M: f32 = 0.01;
+/// A rough ground's rocks, and the opaque bed under the slab that hides their lower halves.
+const ROCK_COLOR: Rgb = [125, 114, 100];
+const ROCK_BED_COLOR: Rgb = [112, 101, 87];
 
 fn color([r, g, b]: Rgb) -> Color {
     Color::from_rgb(r, g, b)
@@ -94,9 +98,10 @@ impl Destination {
 /// On creation it logs the robot's shapes, the series styles, the recording properties
 /// and the blueprint; per frame, on the `sim_time` timeline and the `step` sequence, the
 /// link transforms, attitude and its target, joint angles, speeds, torques and targets,
-/// reward terms and self-collision markers, and with a ground its plane (once), contact
-/// markers, force, phase and, at the end, the touchdown summary. It never simulates
-/// anything itself.
+/// reward terms and self-collision markers, and with a ground its plane (once), a rough
+/// ground's rocks (once, at the first frame, from the simulator), contact markers,
+/// force, phase and, at the end, the touchdown summary. It never simulates anything
+/// itself.
 pub struct Recorder {
     rec: RecordingStream,
     dest: Destination,
@@ -113,6 +118,10 @@ pub struct Recorder {
     on_ground: BTreeSet<usize>,
     phase: Option<&'static str>,
     styled_terms: BTreeSet<String>,
+    /// The ground plane's entity frame (its origin under the start, its z axis the
+    /// normal), with a ground; whether its rocks are logged.
+    plane: Option<(Vector3<f64>, UnitQuaternion<f64>)>,
+    rocks_logged: bool,
     frames: usize,
     finished: bool,
 }
@@ -223,6 +232,17 @@ fn quat_of(p: &[f64; 7]) -> UnitQuaternion<f64> {
 fn rerun_quaternion(r: &UnitQuaternion<f64>) -> re_sdk_types::datatypes::Quaternion {
     let q = r.quaternion();
     re_sdk_types::datatypes::Quaternion::from_xyzw([q.i as f32, q.j as f32, q.k as f32, q.w as f32])
+}
+
+/// The ground plane's entity frame: its origin the point of the plane under the start,
+/// its z axis the plane's normal.
+fn plane_frame(g: &Ground, start: [f64; 3]) -> (Vector3<f64>, UnitQuaternion<f64>) {
+    let n = g.unit_normal();
+    let p = Vector3::from(start);
+    // the normal points up (checked with the scenario), so never opposite to z
+    let r = UnitQuaternion::rotation_between(&Vector3::z(), &n)
+        .unwrap_or_else(UnitQuaternion::identity);
+    (p - n * g.height_of(&p), r)
 }
 
 fn to_rerun(t: &Vector3<f64>, r: &UnitQuaternion<f64>) -> Transform3D {
@@ -387,6 +407,11 @@ impl Recorder {
             on_ground: BTreeSet::new(),
             phase: None,
             styled_terms: BTreeSet::new(),
+            plane: scenario
+                .ground
+                .as_ref()
+                .map(|g| plane_frame(g, scenario.initial.base_pos_m)),
+            rocks_logged: false,
             frames: 0,
             finished: false,
         };
@@ -506,12 +531,7 @@ impl Recorder {
     /// The ground under the robot's start, static: a square slab whose top face is the
     /// plane, tilted by its normal, with a grid on it.
     fn log_ground_plane(&self, g: &Ground, start: [f64; 3]) -> Result<()> {
-        let n = g.unit_normal();
-        let p = Vector3::from(start);
-        let centre = p - n * g.height_of(&p);
-        // the normal points up (checked with the scenario), so never opposite to z
-        let r = UnitQuaternion::rotation_between(&Vector3::z(), &n)
-            .unwrap_or_else(UnitQuaternion::identity);
+        let (centre, r) = plane_frame(g, start);
         let base = path([layout::ROBOT, layout::GROUND_PLANE]);
         self.log_static(&base, &to_rerun(&centre, &r))?;
         let [cr, cg, cb, ca] = GROUND_COLOR;
@@ -535,6 +555,62 @@ impl Recorder {
             &LineStrips3D::new(lines)
                 .with_colors([color(GROUND_GRID_COLOR)])
                 .with_radii([0.002]),
+        )
+    }
+
+    /// Logs a rough ground's rocks, static, under the ground plane's entity (whose z axis
+    /// is the plane's normal): `/robot/ground_plane/rocks`, an ellipsoid per rock of
+    /// half-sizes (radius, radius, height) centred on the plane, the upper half standing
+    /// on it, and `/robot/ground_plane/rock_bed`, an opaque slab under the ground's that
+    /// hides their lower halves. [`FrameSink::frame`] logs the simulator's rocks at the
+    /// first frame; a recording of frames from elsewhere is handed those of a simulator
+    /// built from the scenario (`Scenario::build_sim`). Nothing without a ground or
+    /// rocks, and nothing the second time.
+    pub fn log_rocks(&mut self, rocks: &[Rock]) -> Result<()> {
+        let Some((origin, r)) = self.plane else {
+            return Ok(());
+        };
+        if self.rocks_logged || rocks.is_empty() {
+            return Ok(());
+        }
+        self.rocks_logged = true;
+        let to_plane = r.inverse();
+        let mut centres = Vec::with_capacity(rocks.len());
+        let mut half_sizes = Vec::with_capacity(rocks.len());
+        let (mut lo, mut hi, mut depth) = ([f32::MAX; 2], [f32::MIN; 2], 0.0f32);
+        for rock in rocks {
+            let c = to_plane * (Vector3::from(rock.centre) - origin);
+            let c = [c.x as f32, c.y as f32, c.z as f32];
+            let (radius, height) = (rock.radius_m as f32, rock.height_m as f32);
+            for k in 0..2 {
+                lo[k] = lo[k].min(c[k] - radius);
+                hi[k] = hi[k].max(c[k] + radius);
+            }
+            depth = depth.max(height);
+            centres.push(c);
+            half_sizes.push([radius, radius, height]);
+        }
+        let base = path([layout::ROBOT, layout::GROUND_PLANE]);
+        self.log_static(
+            &base.join(&path([layout::ROCKS])),
+            &Ellipsoids3D::from_centers_and_half_sizes(centres, half_sizes)
+                .with_colors([color(ROCK_COLOR)])
+                .with_fill_mode(FillMode::Solid),
+        )?;
+        // under the rock field, just below the ground's translucent slab
+        let t = 0.5 * depth;
+        self.log_static(
+            &base.join(&path([layout::ROCK_BED])),
+            &Boxes3D::from_centers_and_half_sizes(
+                [[
+                    0.5 * (lo[0] + hi[0]),
+                    0.5 * (lo[1] + hi[1]),
+                    -GROUND_SLAB_M - t,
+                ]],
+                [[0.5 * (hi[0] - lo[0]), 0.5 * (hi[1] - lo[1]), t]],
+            )
+            .with_colors([color(ROCK_BED_COLOR)])
+            .with_fill_mode(FillMode::Solid),
         )
     }
 
@@ -887,7 +963,13 @@ impl Drop for Recorder {
 
 impl FrameSink for Recorder {
     fn frame(&mut self, sim: &Sim, rec: &StepRecord<'_>) -> astrodog_sim::Result<()> {
-        self.log_frame(sim.robot(), rec)
+        let rocks = if self.frames == 0 {
+            self.log_rocks(sim.rocks())
+        } else {
+            Ok(())
+        };
+        rocks
+            .and_then(|()| self.log_frame(sim.robot(), rec))
             .map_err(|e| SimError::Write {
                 path: PathBuf::from(self.dest.label()),
                 source: std::io::Error::other(e.to_string()),

@@ -124,7 +124,8 @@ pub struct ScenarioInfo {
     pub id: String,
     /// Control steps of an episode.
     pub num_steps: usize,
-    /// The scenario's ground as the page draws it (absent in free flight).
+    /// The scenario's ground as the page draws it (absent in free flight), with the
+    /// rocks of a rough ground as an episode from the scenario's own start lays them.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub ground_plane: Option<GroundPlane>,
     /// The scenario file's contents.
@@ -135,7 +136,18 @@ pub struct ScenarioInfo {
 /// Scenarios and policies, read once at start-up.
 pub struct Catalog {
     scenarios: BTreeMap<String, Scenario>,
+    /// The grounds of the scenarios that have one, rocks included, by id.
+    grounds: BTreeMap<String, GroundPlane>,
     policies: BTreeMap<String, (PolicyInfo, PolicySource)>,
+}
+
+/// A scenario's ground as listed: a rough one's rocks from a simulator built for it
+/// (they depend on the robot's start), a bare plane without building one.
+fn ground_of(s: &Scenario, robot: &Robot) -> astrodog_sim::Result<Option<GroundPlane>> {
+    Ok(match &s.ground {
+        Some(g) if g.roughness_m > 0.0 => GroundPlane::of_sim(s, &s.build_sim(robot, None)?),
+        _ => GroundPlane::of(s),
+    })
 }
 
 /// `*.EXT` files of a folder by stem, sorted; a missing folder is empty.
@@ -176,9 +188,16 @@ impl Catalog {
         loader: &dyn PolicyLoader,
     ) -> Result<Self, ServerError> {
         let mut sc = BTreeMap::new();
+        let mut grounds = BTreeMap::new();
         for (id, path) in files_with_ext(scenarios, "toml")? {
-            match Scenario::from_file(&path).and_then(|s| s.initial_state(robot).map(|_| s)) {
-                Ok(s) => {
+            match Scenario::from_file(&path)
+                .and_then(|s| s.initial_state(robot).map(|_| s))
+                .and_then(|s| ground_of(&s, robot).map(|g| (s, g)))
+            {
+                Ok((s, g)) => {
+                    if let Some(g) = g {
+                        grounds.insert(id.clone(), g);
+                    }
                     sc.insert(id, s);
                 }
                 Err(e) => eprintln!("warning: skipping scenario: {e}"),
@@ -255,6 +274,7 @@ impl Catalog {
         }
         Ok(Self {
             scenarios: sc,
+            grounds,
             policies: policies_map,
         })
     }
@@ -266,7 +286,7 @@ impl Catalog {
             .map(|(id, s)| ScenarioInfo {
                 id: id.clone(),
                 num_steps: s.num_steps(),
-                ground_plane: GroundPlane::of(s),
+                ground_plane: self.grounds.get(id).cloned(),
                 scenario: s.clone(),
             })
             .collect()

@@ -93,6 +93,9 @@ pub struct EpisodePlan {
     pub init: InitialState,
     /// What drives the joints.
     pub policy: PolicySource,
+    /// The simulator built for it (`Scenario::build_sim`), before the `episode`
+    /// message, which carries its rocks.
+    pub sim: Sim,
 }
 
 /// A scenario's goal, as the runner computes it.
@@ -223,10 +226,6 @@ pub fn spawn(
                     Ok(c) => c,
                     Err(e) => return report(ErrorCode::PolicyUnavailable, e),
                 };
-            let sim = match plan.scenario.build_sim(&robot, None) {
-                Ok(s) => s,
-                Err(e) => return report(ErrorCode::SimFailed, e.to_string()),
-            };
             let steps = plan.scenario.num_steps() as u64;
             let mut sink = ViewerSink {
                 episode: id,
@@ -239,7 +238,7 @@ pub fn spawn(
                 anchor: (Instant::now(), 0.0),
                 epoch: playback.get().epoch,
             };
-            let mut episode = Episode::new(sim, plan.scenario);
+            let mut episode = Episode::new(plan.sim, plan.scenario);
             let result = run_episode(
                 &mut episode,
                 controller.as_mut(),

@@ -5,7 +5,7 @@
 //! `pong`. A `frame` carries one trajectory frame of DESIGN.md's contract.
 
 use astrodog_env::EpisodeSummary;
-use astrodog_sim::{FrameRecord, Scenario, NUM_JOINTS};
+use astrodog_sim::{FrameRecord, Rock, Scenario, Sim, NUM_JOINTS};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{ClientError, ErrorCode};
@@ -224,7 +224,8 @@ pub struct EpisodeInfo {
 
 /// A scenario's ground as a viewer draws and judges it: the plane worked out from the
 /// scenario's `[ground]` (its `normal` or `slope_deg`), so the page need not restate the
-/// slope's convention, and the touchdown verdict's limits.
+/// slope's convention, the rocks of a rough ground as its simulator laid them, and the
+/// touchdown verdict's limits.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct GroundPlane {
     /// The point of the plane under the world origin, along its normal (m).
@@ -237,10 +238,28 @@ pub struct GroundPlane {
     pub max_rebound_fraction: f64,
     /// A landing's longest time from the first contact to rest (s).
     pub rest_within_s: f64,
+    /// The rocks of a rough ground (`[ground] roughness_m`), each a half-ellipsoid
+    /// standing on the plane: `{"centre": [x, y, z], "radius_m": r, "height_m": h}`, the
+    /// centre of its round footprint a world point of the plane, `r` the footprint's
+    /// radius in the plane and `h` its height along the normal, in full precision as
+    /// the simulator has them. Left out on a bare plane.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub rocks: Vec<Rock>,
 }
 
 impl GroundPlane {
-    /// The ground of a scenario (None without one).
+    /// The ground of a scenario's episode as its simulator built it, with its rocks
+    /// (None without a ground). The rocks depend on the robot's start, so they come
+    /// from the built simulator, never from the scenario alone.
+    pub fn of_sim(scenario: &Scenario, sim: &Sim) -> Option<Self> {
+        Self::of(scenario).map(|g| Self {
+            rocks: sim.rocks().to_vec(),
+            ..g
+        })
+    }
+
+    /// The plane of a scenario's ground, without rocks (None without a ground): what
+    /// the page draws of a bare plane; [`GroundPlane::of_sim`] for a rough one.
     pub fn of(scenario: &Scenario) -> Option<Self> {
         let g = scenario.ground.as_ref()?;
         let n = g.unit_normal();
@@ -252,6 +271,7 @@ impl GroundPlane {
             friction: g.friction,
             max_rebound_fraction: astrodog_env::touchdown::MAX_REBOUND_FRACTION,
             rest_within_s: astrodog_env::touchdown::REST_WITHIN_S,
+            rocks: Vec::new(),
         })
     }
 }
@@ -366,6 +386,37 @@ mod tests {
         assert_eq!(g.friction, 0.8);
         sc.ground = None;
         assert_eq!(GroundPlane::of(&sc), None);
+    }
+
+    #[test]
+    fn a_rough_ground_carries_its_simulators_rocks_and_a_bare_one_none() {
+        let robot = astrodog_sim::Robot::a1();
+        let text = "name = \"g\"\nduration_s = 1.0\n[ground]\nroughness_m = 0.05\nseed = 3\n";
+        let sc = Scenario::from_toml(text, "test").unwrap();
+        let sim = sc.build_sim(&robot, None).unwrap();
+        assert!(!sim.rocks().is_empty());
+        let g = GroundPlane::of_sim(&sc, &sim).expect("a ground");
+        assert_eq!(g.rocks, sim.rocks());
+        let json = serde_json::to_value(&g).unwrap();
+        let first = &json["rocks"][0];
+        assert_eq!(first["radius_m"], sim.rocks()[0].radius_m);
+        assert_eq!(first["height_m"], sim.rocks()[0].height_m);
+        assert_eq!(first["centre"][2], sim.rocks()[0].centre[2]);
+        // the plane is the bare plane's
+        assert_eq!(
+            GroundPlane {
+                rocks: Vec::new(),
+                ..g
+            },
+            GroundPlane::of(&sc).unwrap()
+        );
+
+        let bare =
+            Scenario::from_toml("name = \"g\"\nduration_s = 1.0\n[ground]\n", "test").unwrap();
+        let sim = bare.build_sim(&robot, None).unwrap();
+        let g = GroundPlane::of_sim(&bare, &sim).expect("a ground");
+        assert!(g.rocks.is_empty());
+        assert!(serde_json::to_value(&g).unwrap().get("rocks").is_none());
     }
 
     #[test]

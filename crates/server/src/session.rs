@@ -124,6 +124,11 @@ impl Session {
         let init = sc
             .initial_state(&self.app.robot)
             .map_err(|e| ClientError::new(ErrorCode::OutOfRange, e.to_string()))?;
+        // built here rather than on the episode's thread: the episode message carries
+        // the rocks it lays (a rough ground's take about 10 ms in a release build)
+        let sim = sc
+            .build_sim(&self.app.robot, None)
+            .map_err(|e| ClientError::new(ErrorCode::SimFailed, e.to_string()))?;
         let id = self.app.next_episode.fetch_add(1, Ordering::Relaxed) + 1;
         Ok((
             policy_id,
@@ -132,6 +137,7 @@ impl Session {
                 scenario: sc,
                 init,
                 policy,
+                sim,
             },
             speed,
         ))
@@ -160,7 +166,7 @@ impl Session {
             },
             speed,
             paused: req.paused,
-            ground_plane: protocol::GroundPlane::of(&plan.scenario),
+            ground_plane: protocol::GroundPlane::of_sim(&plan.scenario, &plan.sim),
         };
         self.outbox
             .push_control(ServerMessage::Episode(Box::new(info)).to_text());
