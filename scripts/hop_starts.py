@@ -4,7 +4,10 @@ ground (level in half of them, else a slope of up to 20 deg rising along +x, fri
 0.8), any heading, pushes off to a flight of 6 to 10 s and 0 to 3 m of travel in any
 direction, with takeoff errors (each leg's push 0.85 to 1.15 of the commanded, each
 starting 0 to 50 ms late) and under the realistic level of sensing, actuation and model
-error of scripts/robust_starts.py. A push from standing is bounded by friction: the
+error of scripts/robust_starts.py. Every third hop (2, 5, 8, ...) is on rough ground:
+rocks up to 3 to 5 cm tall (`roughness_m`), laid by a seed of their own, drawn from a
+stream apart from the rest so that the other hops' draws are those of a set without
+rocks. A push from standing is bounded by friction: the
 liftoff velocity must lie within the friction cone about the ground's normal (astrodog
 refuses a hop outside it), so the travel is drawn again until the push it needs is
 within 70 % of the cone (on 6 s of flight that is up to about 0.5 m, on 10 s about
@@ -46,6 +49,7 @@ def main():
         sys.exit(__doc__)
     seed, n, out = int(sys.argv[1]), int(sys.argv[2]), pathlib.Path(sys.argv[3])
     rng = random.Random(seed)
+    rock_rng = random.Random(f"rocks-{seed}")
     out.mkdir(parents=True, exist_ok=True)
     for i in range(n):
         slope = 0.0 if i % 2 == 0 else round(rng.uniform(0.0, 20.0), 2)
@@ -60,6 +64,11 @@ def main():
         delay = [round(rng.uniform(0.0, 0.05), 4) for _ in range(4)]
         perturb = realistic_perturb(rng)
         ground = "level ground" if slope == 0.0 else f"a {slope} deg slope"
+        rocks = ""
+        if i % 3 == 2:
+            roughness = round(rock_rng.uniform(0.03, 0.05), 3)
+            rocks = f"roughness_m = {roughness}\nseed = {rock_rng.randrange(2**31)}\n"
+            ground = f"{ground} with rocks up to {roughness} m"
         (out / f"hop_s{seed}_{i:03}.toml").write_text(
             f"""# Hop {i} of seed {seed} (scripts/hop_starts.py): from {ground}, {flight} s of flight
 # and {distance} m of travel, with takeoff errors, under the realistic level.
@@ -88,7 +97,7 @@ tolerance_deg = 10.0
 [ground]
 slope_deg = {slope}
 friction = {FRICTION}
-
+{rocks}
 {perturb}"""
         )
 

@@ -309,3 +309,87 @@ fn on_a_slope_the_feet_hold_when_friction_exceeds_its_tangent_and_slide_as_coulo
         );
     }
 }
+
+/// The distance (m) from `p` to a rough ground's surface as its rocks describe it
+/// analytically (sampled on a 1 mm grid within 4 cm of the point under `p`).
+fn distance_to_rocks(
+    ground: &astrodog_sim::Ground,
+    rocks: &[astrodog_sim::Rock],
+    p: &Vector3<f64>,
+) -> f64 {
+    let frame = ground.plane_frame();
+    let (eu, ew, n) = (
+        frame * Vector3::x(),
+        frame * Vector3::z(),
+        ground.unit_normal(),
+    );
+    let under = ground.foot_of(p);
+    let mut best = f64::INFINITY;
+    for i in -40..=40 {
+        for j in -40..=40 {
+            let q = under + eu * (i as f64 * 1e-3) + ew * (j as f64 * 1e-3);
+            let s = q + n * astrodog_sim::rock_height(ground, rocks, &q);
+            best = best.min((p - s).norm());
+        }
+    }
+    best
+}
+
+#[test]
+fn on_rough_ground_the_feet_come_to_rest_on_the_rocks_the_seed_laid() {
+    let robot = robot();
+    let foot_radius = 0.02;
+    let mut on_rocks = 0;
+    for seed in 0..6 {
+        let sc = scenario(
+            &robot,
+            20.0,
+            0.25,
+            // the landing stance: feet under the hips, so that the robot does not tip
+            "[initial.joints]\nFL_thigh_joint = 1.047\nFR_thigh_joint = 1.047\n\
+             RL_thigh_joint = 1.047\nRR_thigh_joint = 1.047\nFL_calf_joint = -2.094\n\
+             FR_calf_joint = -2.094\nRL_calf_joint = -2.094\nRR_calf_joint = -2.094\n",
+            &format!("roughness_m = 0.06\nseed = {seed}\n"),
+        );
+        let init = sc.initial_state(&robot).unwrap();
+        let mut sim = Sim::new(robot.clone(), sc.sim_config(None), &init).unwrap();
+        let ground = sc.ground.clone().unwrap();
+        let rocks = sim.rocks().to_vec();
+        // the same seed lays the same rocks; the rocks stand within the roughness
+        assert_eq!(
+            rocks,
+            Sim::new(robot.clone(), sc.sim_config(None), &init)
+                .unwrap()
+                .rocks()
+        );
+        assert!(
+            !rocks.is_empty()
+                && rocks
+                    .iter()
+                    .all(|r| r.height_m <= 0.06 && r.radius_m > r.height_m)
+        );
+        for _ in 0..sc.num_steps() {
+            sim.step(&init.joints).unwrap();
+        }
+        for f in feet(&robot) {
+            if !sim.ground_links().contains(&f) {
+                continue;
+            }
+            let p = sim.link_pose(f).0;
+            let gap = distance_to_rocks(&ground, &rocks, &p) - foot_radius;
+            let up = ground.height_of(&p) - foot_radius;
+            // a foot on the ground rests on the surface the rocks describe: within 2.5 mm
+            // (measured: 0.2 mm on a rock, 1.6 mm at worst for one rolling off a rim; the
+            // heightfield's 2 cm triangles lie just under the half-ellipsoids)
+            assert!(
+                gap.abs() < 2.5e-3,
+                "seed {seed}, foot {f}: {:.2} mm from the rocks' surface, {:.2} mm above the plane",
+                gap * 1e3,
+                up * 1e3
+            );
+            on_rocks += usize::from(up > 0.005);
+        }
+    }
+    // the rocks are felt: some feet rest on them, well above the plane (measured: 5)
+    assert!(on_rocks >= 2, "{on_rocks} feet on rocks");
+}

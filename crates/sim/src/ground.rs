@@ -335,9 +335,89 @@ mod tests {
                 },
                 "slope_deg",
             ),
+            (
+                Ground {
+                    roughness_m: -0.01,
+                    ..Ground::default()
+                },
+                "roughness_m",
+            ),
+            (
+                Ground {
+                    roughness_m: 0.01,
+                    ..Ground::default()
+                },
+                "roughness_m",
+            ),
         ] {
             let err = bad.validate().unwrap_err();
             assert!(err.contains(field) && !err.contains('\n'), "{err}");
+        }
+    }
+
+    #[test]
+    fn a_seed_lays_its_rocks_on_the_plane_clear_of_the_start() {
+        let g = Ground {
+            slope_deg: Some(15.0),
+            roughness_m: 0.05,
+            seed: 4,
+            ..Ground::default()
+        };
+        assert!(g.validate().is_ok());
+        let centre = Vector3::new(0.3, -0.2, 0.25);
+        let foot = g.foot_of(&Vector3::new(0.5, -0.1, 0.0));
+        let rocks = g.rocks(&centre, &[foot]);
+        assert_eq!(rocks, g.rocks(&centre, &[foot]));
+        let other = Ground {
+            seed: 5,
+            ..g.clone()
+        }
+        .rocks(&centre, &[foot]);
+        assert_ne!(rocks, other);
+        assert!(Ground::default().rocks(&centre, &[]).is_empty());
+        // about 30 % of the field covered: the count of that mean footprint
+        let cover: f64 = rocks
+            .iter()
+            .map(|r| std::f64::consts::PI * r.radius_m.powi(2))
+            .sum();
+        let share = cover / (2.0 * ROCK_FIELD_HALF_M).powi(2);
+        assert!((0.2..0.35).contains(&share), "{share}");
+        let c0 = g.foot_of(&centre);
+        for r in &rocks {
+            let c = Vector3::from(r.centre);
+            assert!(g.height_of(&c).abs() < 1e-9, "on the plane");
+            let d = c - c0;
+            let inside = |v: f64| v.abs() <= ROCK_FIELD_HALF_M + 1e-9;
+            let f = g.plane_frame();
+            assert!(inside(d.dot(&(f * Vector3::x()))) && inside(d.dot(&(f * Vector3::z()))));
+            assert!((0.3 * 0.05 - 1e-12..=0.05).contains(&r.height_m));
+            assert!(
+                (c - foot).norm() > r.radius_m + ROCK_CLEARANCE_M,
+                "clear of the start"
+            );
+            // the profile: the height at the centre, nothing at the rim
+            assert!(
+                (r.height_at(0.0) - r.height_m).abs() < 1e-12 && r.height_at(r.radius_m) == 0.0
+            );
+        }
+        assert!(rock_height(&g, &rocks, &foot) == 0.0);
+        // the heightfield holds the same rocks: at each rock's centre, its height (or a
+        // taller neighbour's)
+        let (n, heights) = rock_grid(&g, &rocks, &centre);
+        let f = g.plane_frame();
+        for r in rocks.iter().take(50) {
+            let d = Vector3::from(r.centre) - c0;
+            let j =
+                ((d.dot(&(f * Vector3::x())) + ROCK_FIELD_HALF_M) / ROCK_CELL_M).round() as usize;
+            let i =
+                ((d.dot(&(f * Vector3::z())) + ROCK_FIELD_HALF_M) / ROCK_CELL_M).round() as usize;
+            let p = c0
+                + f * Vector3::new(
+                    -ROCK_FIELD_HALF_M + j as f64 * ROCK_CELL_M,
+                    0.0,
+                    -ROCK_FIELD_HALF_M + i as f64 * ROCK_CELL_M,
+                );
+            assert!((heights[i + j * n] - rock_height(&g, &rocks, &p)).abs() < 1e-12);
         }
     }
 }

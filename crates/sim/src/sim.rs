@@ -1279,10 +1279,23 @@ impl Sim {
         self.rocks = g.rocks(centre, &clear);
         let (n, heights) = rock_grid(g, &self.rocks, centre);
         let side = (2.0 * ROCK_FIELD_HALF_M) as f32;
-        let shape = SharedShape::heightfield(
+        let mut field = HeightField::new(
             rapier3d::parry::utils::Array2::new(n, n, heights.iter().map(|&h| h as f32).collect()),
             RVec::new(side, 1.0, side),
         );
+        // off the rocks the plane alone meets the links: the cells there are removed, so
+        // that a foot on the bare plane does not gather a manifold per triangle under it
+        for j in 0..n - 1 {
+            for i in 0..n - 1 {
+                let bare = [(i, j), (i + 1, j), (i, j + 1), (i + 1, j + 1)]
+                    .iter()
+                    .all(|&(a, b)| heights[a + b * n] <= 0.0);
+                if bare {
+                    field.set_cell_status(i, j, HeightFieldCellStatus::CELL_REMOVED);
+                }
+            }
+        }
+        let shape = SharedShape::new(field);
         let (q, c0) = (g.plane_frame(), g.foot_of(centre));
         let groups = InteractionGroups::new(GROUND, Group::ALL, InteractionTestMode::And);
         let collider = ColliderBuilder::new(shape)
