@@ -185,15 +185,7 @@ fn a_landing_records_the_ground_its_contacts_force_phase_and_touchdown() {
         "a bare slope has no rocks: {paths:?}"
     );
     // the plane, logged once: its z axis is the slope's normal, its origin on the plane
-    let plane = r.transforms("/robot/ground_plane");
-    assert_eq!(plane.len(), 1, "{plane:?}");
-    let (_, t, q) = plane[0];
-    let rot = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
-        q[3] as f64,
-        q[0] as f64,
-        q[1] as f64,
-        q[2] as f64,
-    ));
+    let (rot, t, q) = ground_plane_pose(&r);
     let slope = 18.16f64.to_radians();
     let n = nalgebra::Vector3::new(-slope.sin(), 0.0, slope.cos());
     assert!((rot * nalgebra::Vector3::z() - n).norm() < 1e-6, "{q:?}");
@@ -540,6 +532,21 @@ fn record_of_a_trajectory_file_logs_what_simulating_it_logs() {
     }
 }
 
+/// The ground plane's pose as a recording logs it, once: its rotation, its translation
+/// and the quaternion as logged (x, y, z, w).
+fn ground_plane_pose(r: &LoadedRecording) -> (nalgebra::UnitQuaternion<f64>, [f32; 3], [f32; 4]) {
+    let plane = r.transforms("/robot/ground_plane");
+    assert_eq!(plane.len(), 1, "{plane:?}");
+    let (_, t, q) = plane[0];
+    let rot = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+        q[3] as f64,
+        q[0] as f64,
+        q[1] as f64,
+        q[2] as f64,
+    ));
+    (rot, t, q)
+}
+
 /// Asserts that a recording shows `want`, the rocks a simulator laid: one ellipsoid a
 /// rock under the ground plane's entity, centred on the plane at the rock's centre, of
 /// half-sizes (radius, radius, height) along the plane's axes (z the normal), and the
@@ -554,15 +561,7 @@ fn assert_rocks_recorded(rrd: &Path, want: &[astrodog_sim::Rock], n: nalgebra::V
     ] {
         assert!(paths.iter().any(|q| q == p), "no {p} in {paths:?}");
     }
-    let plane = r.transforms("/robot/ground_plane");
-    assert_eq!(plane.len(), 1, "{plane:?}");
-    let (_, t, q) = plane[0];
-    let rot = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
-        q[3] as f64,
-        q[0] as f64,
-        q[1] as f64,
-        q[2] as f64,
-    ));
+    let (rot, t, q) = ground_plane_pose(&r);
     assert!((rot * nalgebra::Vector3::z() - n).norm() < 1e-6, "{q:?}");
     let origin = nalgebra::Vector3::new(t[0] as f64, t[1] as f64, t[2] as f64);
     let rows = r.ellipsoids("/robot/ground_plane/rocks");
