@@ -261,10 +261,11 @@ fn the_public_hop_set_takes_off_flies_and_lands() {
         .collect();
     let landed = outcomes.iter().filter(|o| o.0).count();
     let level = outcomes.iter().filter(|o| o.1 <= 10.0).count();
-    // measured 2026-12-17: 41 of 50 land, 48 touch down within 10 deg (issue 11 asks
-    // 45 and 48); a guard against regressions, below the issue's bar
-    assert!(landed >= 38, "{landed} of 50 landed");
-    assert!(level >= 45, "{level} of 50 within 10 deg at the contact");
+    // measured 2026-12-17 (rocks in every third hop, the splayed landing pose): 49 of
+    // 50 land, 48 touch down within 10 deg (issue 11 asks 45 and 48); a guard against
+    // regressions, at the issue's bar for the landings
+    assert!(landed >= 45, "{landed} of 50 landed");
+    assert!(level >= 46, "{level} of 50 within 10 deg at the contact");
     // every flight lasts its commanded time within a second
     assert!(outcomes.iter().all(|o| o.2 < 1.0), "{outcomes:?}");
 }

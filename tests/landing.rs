@@ -4,7 +4,7 @@
 
 mod common;
 
-use astrodog_env::touchdown::stance_pose;
+use astrodog_env::touchdown::landing_pose;
 use astrodog_env::{
     run_episode, run_stepper, CompliantLanding, Controller, Episode, EpisodeSummary, FrameSink,
     RewardConfig, ScriptController, StepRecord, Stepper, TouchdownSummary,
@@ -14,16 +14,23 @@ use astrodog_train::PolicyController;
 use common::{astrodog, cli_trajectory, repo, robot, tmp_in};
 use rayon::prelude::*;
 
-/// A drop from the landing stance, `gap_m` above level ground, at `down_mps`.
+/// A drop in the landing pose (the stance, splayed), `gap_m` above level ground, at
+/// `down_mps`.
 fn drop(down_mps: f64, gap_m: f64) -> Scenario {
+    let q = landing_pose();
     let stance: String = ["FL", "FR", "RL", "RR"]
         .iter()
-        .map(|l| {
-            let q = stance_pose();
-            format!("{l}_thigh_joint = {}\n{l}_calf_joint = {}\n", q[1], q[2])
+        .enumerate()
+        .map(|(i, l)| {
+            format!(
+                "{l}_hip_joint = {}\n{l}_thigh_joint = {}\n{l}_calf_joint = {}\n",
+                q[3 * i],
+                q[3 * i + 1],
+                q[3 * i + 2]
+            )
         })
         .collect();
-    let (standing, _) = robot().standing_heights(&stance_pose());
+    let (standing, _) = robot().standing_heights(&q);
     let height = -standing - gap_m;
     Scenario::from_toml(
         &format!(
@@ -94,18 +101,14 @@ fn a_robot_that_tips_onto_its_hips_or_never_comes_down_has_not_landed() {
     let t = touchdown(&s);
     assert!(t.feet_first, "{t:?}");
     assert!(t.body_contact_steps > 0 && !t.landed, "{t:?}");
-    // the zero policy flies in the nominal pose too; the landing law that takes over
-    // at the contact must first move the feet under the hips: the trunk springs back
-    // or comes to rest too late (measured: rebound 15 %, at rest after 10.9 s)
+    // the zero policy flies in the nominal pose too; the landing law that takes over at
+    // the contact moves the feet out under the hips and lands it (measured: rebound 10
+    // %, at rest 9.0 s after the contact; with the feet straight under the hips it
+    // rebounded 15 % and came to rest only after 10.9 s)
     let mut zero = astrodog_env::ZeroPolicy::new(&robot());
     let s = land(&sc, &mut zero, Fidelity::Fast);
     let t = touchdown(&s);
-    assert!(
-        (t.max_rebound_speed_mps > 0.2 * t.impact_speed_mps
-            || t.rest_after_s.is_none_or(|r| r > 10.0))
-            && !t.landed,
-        "{t:?}"
-    );
+    assert!(t.landed, "{t:?}");
     // a ground it never reaches: no touchdown to judge
     let far = Scenario::from_toml(&text.replace("-0.235", "-50.0"), "far").unwrap();
     let s = land(&far, &mut zero, Fidelity::Fast);

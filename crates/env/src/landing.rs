@@ -1,8 +1,8 @@
 //! The steered landing: in a flight's last seconds, the joints move the legs into the
 //! landing pose while they turn the trunk onto the attitude from which, legs still, the
 //! tumble carries it to the goal at the landing; in the last second they are still. The
-//! landing pose is the stance ([`stance_pose`]: each foot under its hip) when the
-//! scenario has a ground to land on, else the nominal pose (legs clear of each other),
+//! landing pose is the splayed stance ([`landing_pose`]: each foot under its hip and 6
+//! cm out to the side) when the scenario has a ground to land on, else the nominal pose (legs clear of each other),
 //! as the flight policies were trained.
 //!
 //! Free flight conserves the angular momentum `L` (world frame). With the trunk's body
@@ -18,7 +18,7 @@ use astrodog_sim::{attitude::Goal, reference::centroidal_map, Robot, Scenario, N
 use nalgebra::{Matrix3, SMatrix, SVector, UnitQuaternion, Vector3};
 
 use crate::stepper::Sensed;
-use crate::touchdown::stance_pose;
+use crate::touchdown::landing_pose;
 
 /// Seconds at the end of a steered landing in which the targets hold still (the
 /// landing-ready window).
@@ -82,7 +82,7 @@ impl Steering {
     pub fn for_scenario(robot: &Robot, scenario: &Scenario) -> Self {
         let (cfg, p) = (scenario.sim_config(None), &scenario.perturb);
         let pose = if scenario.ground.is_some() {
-            stance_pose()
+            landing_pose()
         } else {
             robot.nominal_pose()
         };
@@ -241,9 +241,9 @@ mod tests {
             "[initial]\nattitude_deg = [40.0, 20.0, -10.0]\nbody_rate_dps = [6.0, -6.0, 4.0]\n",
         );
         let goal = sc.goal();
-        let st = Steering::new(&robot, goal, 1.0, 0.1, stance_pose());
+        let st = Steering::new(&robot, goal, 1.0, 0.1, crate::touchdown::stance_pose());
         // the legs still in the stance the prediction assumes
-        let still = stance_pose();
+        let still = crate::touchdown::stance_pose();
         let mut sim = Sim::new(
             robot.clone(),
             sc.sim_config(None),

@@ -57,7 +57,8 @@ pub enum HoldPose {
     /// The nominal pose (the middle of every joint's range: legs under the body).
     Nominal,
     /// The steered landing ([`Steering`]): the legs move into the landing pose (the
-    /// stance [`crate::touchdown::STANCE`] on a ground, else the nominal pose) while
+    /// splayed stance [`crate::touchdown::landing_pose`] on a ground, else the nominal
+    /// pose) while
     /// they turn the trunk onto its landing attitude, then hold still for the last
     /// [`crate::landing::STILL_S`].
     Steer,

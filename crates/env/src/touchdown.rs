@@ -16,7 +16,7 @@ use crate::controller::Controller;
 use crate::reward::attitude_error;
 use crate::stepper::{Sensed, FEET};
 
-pub use astrodog_sim::hop::{stance_pose, STANCE};
+pub use astrodog_sim::hop::{landing_pose, stance_pose, LANDING_SPLAY_RAD, STANCE};
 pub use astrodog_sim::REST_SPEED_MPS;
 /// Largest speed away from the ground after the first contact, as a fraction of the
 /// speed towards it at the contact.
@@ -171,7 +171,7 @@ pub fn predicted_touchdown_s(sim: &Sim, scenario: &Scenario) -> Option<f64> {
     let ground = scenario.ground.as_ref()?;
     let n = ground.unit_normal();
     let m = sim.momentum();
-    let (_, standing) = sim.robot().standing_heights(&stance_pose());
+    let (_, standing) = sim.robot().standing_heights(&landing_pose());
     // h(t) = h0 + v t + g t^2 / 2 along the normal
     let c = n.dot(&(m.com - ground.point())) - standing;
     let b = n.dot(&m.com_velocity);
@@ -212,7 +212,7 @@ impl CompliantLanding {
     /// The law with a stiffness (fraction of the drive's, in (0, 1]).
     pub fn new(stiffness: f64) -> Self {
         Self {
-            stance: stance_pose(),
+            stance: landing_pose(),
             stiffness,
             held: None,
             touched: false,

@@ -26,6 +26,25 @@ pub fn stance_pose() -> [f64; NUM_JOINTS] {
     std::array::from_fn(|k| STANCE[k % 3])
 }
 
+/// How far the landing pose splays each leg out from under its hip (rad of the hip's
+/// abduction, outwards): feet 6 cm further out to the side widen what the robot stands
+/// on, so that a touchdown moving sideways does not tip it over its feet.
+pub const LANDING_SPLAY_RAD: f64 = 0.3;
+
+/// The pose the legs land in and come to rest in: [`STANCE`] with each hip splayed out
+/// by [`LANDING_SPLAY_RAD`] (the left legs, FL and RL, to +y; the right ones to -y).
+pub fn landing_pose() -> [f64; NUM_JOINTS] {
+    let mut q = stance_pose();
+    for leg in 0..4 {
+        q[3 * leg] = if leg % 2 == 0 {
+            LANDING_SPLAY_RAD
+        } else {
+            -LANDING_SPLAY_RAD
+        };
+    }
+    q
+}
+
 /// The feet (the leaf links of the four legs, canonical leg order FL, FR, RL, RR).
 pub const FEET: [&str; 4] = ["FL_foot", "FR_foot", "RL_foot", "RR_foot"];
 
