@@ -15,6 +15,7 @@ normaliser statistics.
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 import tomllib
 from pathlib import Path
@@ -22,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from stable_baselines3 import PPO
+from stable_baselines3.common.logger import HumanOutputFormat, Logger
 from stable_baselines3.common.vec_env import VecNormalize
 
 import astrodog
@@ -81,6 +83,9 @@ def train(config: Path, steps: int | None = None, envs: int | None = None, seed:
         device="cpu",
         verbose=verbose,
     )
+    # SB3's default logger makes an empty folder in the temporary directory on every
+    # learn(): log to the standard output alone (or nowhere), as verbose asks
+    model.set_logger(Logger(None, [HumanOutputFormat(sys.stdout)] if verbose else []))
     t0 = time.perf_counter()
     model.learn(total_timesteps=steps)
     wall_s = time.perf_counter() - t0

@@ -2,6 +2,9 @@
 learns the learning test's small task: pitch 30 deg to level in 2 s, judged on episodes
 it never trained on, against the zero policy. Needs python/requirements-torch.txt."""
 
+import tempfile
+from pathlib import Path
+
 import numpy as np
 from stable_baselines3.common.vec_env import VecNormalize
 
@@ -38,7 +41,9 @@ def test_the_adapter_follows_sb3s_vec_env_contract():
 
 
 def test_sb3_ppo_learns_the_small_pitch_task():
+    before = set(Path(tempfile.gettempdir()).glob("SB3-*"))
     r = example().train(SMALL, seed=0)
+    assert set(Path(tempfile.gettempdir()).glob("SB3-*")) == before, "no log folder left behind"
     assert r["steps"] >= 240_000
     assert r["zero_success"] == 0.0, "the zero policy cannot turn the trunk"
     assert r["success"] >= 0.8, f"SB3's policy rights {100 * r['success']:.0f} % of unseen starts"
