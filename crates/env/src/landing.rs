@@ -2,8 +2,8 @@
 //! landing pose while they turn the trunk onto the attitude from which, legs still, the
 //! tumble carries it to the goal at the landing; in the last second they are still. The
 //! landing pose is the splayed stance ([`landing_pose`]: each foot under its hip and 6
-//! cm out to the side) when the scenario has a ground to land on, else the nominal pose (legs clear of each other),
-//! as the flight policies were trained.
+//! cm out to the side) when the scenario has a ground to land on, else the nominal
+//! pose (legs clear of each other), as the flight policies were trained.
 //!
 //! Free flight conserves the angular momentum `L` (world frame). With the trunk's body
 //! rate `w`, joint angles `q` and speeds `qd`, `L = R (I_c(q) w + H(q) qd)`

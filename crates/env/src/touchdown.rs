@@ -165,8 +165,8 @@ impl TouchdownMeter {
 
 /// When the robot in `sim`, flying free in the scenario's gravity from its state now,
 /// touches down on the scenario's ground (s from now): the ballistic time at which its
-/// centre of mass comes down to the height it has standing in the stance. Zero if it
-/// is that low already; None without a ground or if it never comes down.
+/// centre of mass comes down to the height it has standing in the landing pose. Zero
+/// if it is that low already; None without a ground or if it never comes down.
 pub fn predicted_touchdown_s(sim: &Sim, scenario: &Scenario) -> Option<f64> {
     let ground = scenario.ground.as_ref()?;
     let n = ground.unit_normal();

@@ -12,8 +12,8 @@ use serde::{Deserialize, Serialize};
 pub const ROCK_FIELD_HALF_M: f64 = 4.0;
 /// The grid step (m) of the rocks' heightfield.
 pub const ROCK_CELL_M: f64 = 0.02;
-/// The share of the rock field's area the rocks cover (their footprints, overlaps
-/// counted once each).
+/// The share of the rock field's area the rocks' footprints add up to (overlapping
+/// rocks cover somewhat less).
 const ROCK_COVER: f64 = 0.3;
 /// A rock's height as a fraction of `roughness_m`, drawn uniformly from this range.
 const ROCK_HEIGHT: (f64, f64) = (0.3, 1.0);
@@ -22,7 +22,7 @@ const ROCK_WIDTH: (f64, f64) = (1.5, 3.0);
 /// Clearance (m) between a rock's footprint and a link that starts near the ground.
 const ROCK_CLEARANCE_M: f64 = 0.06;
 
-/// A flat ground, level or sloped.
+/// The ground: a plane, level or sloped, bare or strewn with rocks.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Ground {
