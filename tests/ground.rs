@@ -317,12 +317,7 @@ fn distance_to_rocks(
     rocks: &[astrodog_sim::Rock],
     p: &Vector3<f64>,
 ) -> f64 {
-    let frame = ground.plane_frame();
-    let (eu, ew, n) = (
-        frame * Vector3::x(),
-        frame * Vector3::z(),
-        ground.unit_normal(),
-    );
+    let ((eu, ew), n) = (ground.plane_axes(), ground.unit_normal());
     let under = ground.foot_of(p);
     let mut best = f64::INFINITY;
     for i in -40..=40 {

@@ -237,12 +237,10 @@ fn rerun_quaternion(r: &UnitQuaternion<f64>) -> re_sdk_types::datatypes::Quatern
 /// The ground plane's entity frame: its origin the point of the plane under the start,
 /// its z axis the plane's normal.
 fn plane_frame(g: &Ground, start: [f64; 3]) -> (Vector3<f64>, UnitQuaternion<f64>) {
-    let n = g.unit_normal();
-    let p = Vector3::from(start);
     // the normal points up (checked with the scenario), so never opposite to z
-    let r = UnitQuaternion::rotation_between(&Vector3::z(), &n)
+    let r = UnitQuaternion::rotation_between(&Vector3::z(), &g.unit_normal())
         .unwrap_or_else(UnitQuaternion::identity);
-    (p - n * g.height_of(&p), r)
+    (g.foot_of(&Vector3::from(start)), r)
 }
 
 fn to_rerun(t: &Vector3<f64>, r: &UnitQuaternion<f64>) -> Transform3D {

@@ -264,7 +264,7 @@ impl GroundPlane {
         let g = scenario.ground.as_ref()?;
         let n = g.unit_normal();
         // the world origin moved onto the plane along the normal
-        let p = -n * g.height_of(&nalgebra::Vector3::zeros());
+        let p = g.foot_of(&nalgebra::Vector3::zeros());
         Some(Self {
             point: [p.x, p.y, p.z],
             normal: [n.x, n.y, n.z],

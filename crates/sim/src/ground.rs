@@ -162,6 +162,13 @@ impl Ground {
             .unwrap_or_else(UnitQuaternion::identity)
     }
 
+    /// The plane frame's two in-plane axes ([`Ground::plane_frame`]'s x and z): the
+    /// rock field's grid columns run along the first, its rows along the second.
+    pub fn plane_axes(&self) -> (Vector3<f64>, Vector3<f64>) {
+        let frame = self.plane_frame();
+        (frame * Vector3::x(), frame * Vector3::z())
+    }
+
     /// The point of the plane under `p` (along the normal).
     pub fn foot_of(&self, p: &Vector3<f64>) -> Vector3<f64> {
         p - self.unit_normal() * self.height_of(p)
@@ -177,8 +184,7 @@ impl Ground {
             return Vec::new();
         }
         let mut rng = ChaCha8Rng::seed_from_u64(self.seed);
-        let (frame, c0) = (self.plane_frame(), self.foot_of(centre));
-        let (eu, ew) = (frame * Vector3::x(), frame * Vector3::z());
+        let ((eu, ew), c0) = (self.plane_axes(), self.foot_of(centre));
         let h = ROCK_FIELD_HALF_M;
         // the mean footprint area of a rock, for the count that covers ROCK_COVER
         let mean = |(a, b): (f64, f64), k: i32| {
@@ -220,8 +226,7 @@ pub(crate) fn rock_grid(
     let half = ROCK_FIELD_HALF_M;
     let n = (2.0 * half / ROCK_CELL_M).round() as usize + 1;
     let mut heights = vec![-1e-3_f64; n * n];
-    let (frame, c0) = (ground.plane_frame(), ground.foot_of(centre));
-    let (eu, ew) = (frame * Vector3::x(), frame * Vector3::z());
+    let ((eu, ew), c0) = (ground.plane_axes(), ground.foot_of(centre));
     let index = |v: f64| ((v + half) / ROCK_CELL_M).clamp(0.0, (n - 1) as f64);
     for r in rocks {
         let d = Vector3::from(r.centre) - c0;
@@ -388,8 +393,8 @@ mod tests {
             assert!(g.height_of(&c).abs() < 1e-9, "on the plane");
             let d = c - c0;
             let inside = |v: f64| v.abs() <= ROCK_FIELD_HALF_M + 1e-9;
-            let f = g.plane_frame();
-            assert!(inside(d.dot(&(f * Vector3::x()))) && inside(d.dot(&(f * Vector3::z()))));
+            let (eu, ew) = g.plane_axes();
+            assert!(inside(d.dot(&eu)) && inside(d.dot(&ew)));
             assert!((0.3 * 0.05 - 1e-12..=0.05).contains(&r.height_m));
             assert!(
                 (c - foot).norm() > r.radius_m + ROCK_CLEARANCE_M,
@@ -404,19 +409,14 @@ mod tests {
         // the heightfield holds the same rocks: at each rock's centre, its height (or a
         // taller neighbour's)
         let (n, heights) = rock_grid(&g, &rocks, &centre);
-        let f = g.plane_frame();
+        let (eu, ew) = g.plane_axes();
         for r in rocks.iter().take(50) {
             let d = Vector3::from(r.centre) - c0;
-            let j =
-                ((d.dot(&(f * Vector3::x())) + ROCK_FIELD_HALF_M) / ROCK_CELL_M).round() as usize;
-            let i =
-                ((d.dot(&(f * Vector3::z())) + ROCK_FIELD_HALF_M) / ROCK_CELL_M).round() as usize;
+            let j = ((d.dot(&eu) + ROCK_FIELD_HALF_M) / ROCK_CELL_M).round() as usize;
+            let i = ((d.dot(&ew) + ROCK_FIELD_HALF_M) / ROCK_CELL_M).round() as usize;
             let p = c0
-                + f * Vector3::new(
-                    -ROCK_FIELD_HALF_M + j as f64 * ROCK_CELL_M,
-                    0.0,
-                    -ROCK_FIELD_HALF_M + i as f64 * ROCK_CELL_M,
-                );
+                + eu * (-ROCK_FIELD_HALF_M + j as f64 * ROCK_CELL_M)
+                + ew * (-ROCK_FIELD_HALF_M + i as f64 * ROCK_CELL_M);
             assert!((heights[i + j * n] - rock_height(&g, &rocks, &p)).abs() < 1e-12);
         }
     }
