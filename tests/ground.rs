@@ -185,14 +185,111 @@ fn tmp(name: &str) -> std::path::PathBuf {
     common::tmp_in("ground", name)
 }
 
+/// A rigid box: the trunk's box (0.3 x 0.2 x 0.1 m, 10 kg) carrying the 12 joints on
+/// legs of 1 g each without collision shapes, so that only the box meets the ground
+/// and the joints cannot carry the impact's energy away.
+fn rigid_box() -> Robot {
+    let mut urdf = String::from(
+        "<robot name=\"box\">\n<link name=\"trunk\"><inertial><mass value=\"10\"/>\
+         <inertia ixx=\"0.04167\" iyy=\"0.08333\" izz=\"0.10833\" ixy=\"0\" ixz=\"0\" iyz=\"0\"/>\
+         </inertial><collision><geometry><box size=\"0.3 0.2 0.1\"/></geometry></collision></link>\n",
+    );
+    for leg in ["FL", "FR", "RL", "RR"] {
+        let mut parent = "trunk".to_string();
+        for part in ["hip", "thigh", "calf"] {
+            let link = format!("{leg}_{part}");
+            urdf += &format!(
+                "<joint name=\"{link}_joint\" type=\"revolute\"><parent link=\"{parent}\"/>\
+                 <child link=\"{link}\"/><origin xyz=\"0 0 0.01\"/><axis xyz=\"0 1 0\"/>\
+                 <limit lower=\"-1\" upper=\"1\" effort=\"1\" velocity=\"20\"/></joint>\
+                 <link name=\"{link}\"><inertial><mass value=\"0.001\"/>\
+                 <inertia ixx=\"1e-7\" iyy=\"1e-7\" izz=\"1e-7\" ixy=\"0\" ixz=\"0\" iyz=\"0\"/>\
+                 </inertial></link>\n"
+            );
+            parent = link;
+        }
+    }
+    urdf += "</robot>\n";
+    Robot::from_str(&urdf).expect("the box's URDF loads")
+}
+
 #[test]
-fn a_scenario_with_restitution_is_refused_until_rapier_applies_it() {
-    // with astrodog's solver settings rapier 0.36.1's restitution was measured not to act
-    // on the multibody's ground contacts
-    // (a foot landing at 0.2 m/s stopped alike for 0, 0.5 and 1): no knob that does nothing
-    let text = "name = \"g\"\nduration_s = 1.0\n[ground]\nrestitution = 0.5\n";
-    let err = Scenario::from_toml(text, "g").unwrap_err().to_string();
-    assert!(err.contains("restitution") && !err.contains('\n'), "{err}");
+fn a_rigid_drop_rebounds_to_the_height_its_restitution_gives() {
+    // Newton's law of impact on a rigid body landing flat: it leaves at e times its
+    // impact speed and rises to e^2 v^2 / (2 g) above where it touched
+    let robot = rigid_box();
+    let (g, v0, gap): (f64, f64, f64) = (0.05, 0.1, 0.01);
+    let v = (v0 * v0 + 2.0 * g * gap).sqrt();
+    let touch_z = 0.05;
+    for e in [0.0, 0.3, 0.6, 0.9] {
+        let sc = Scenario::from_toml(
+            &format!(
+                "name = \"drop\"\nduration_s = 2.5\ngravity_mps2 = [0.0, 0.0, -{g}]\n\
+                 [initial]\nbase_pos_m = [0.0, 0.0, {}]\nbase_velocity_mps = [0.0, 0.0, -{v0}]\n\
+                 [ground]\nrestitution = {e}\n",
+                touch_z + gap
+            ),
+            "drop",
+        )
+        .expect("scenario");
+        let frames = run(&robot, &sc);
+        let first = frames
+            .iter()
+            .position(|f| f.ground.as_ref().unwrap().force_n > 0.0)
+            .expect("the box lands");
+        let apex = frames[first..]
+            .iter()
+            .map(|f| f.base_pos[2])
+            .fold(f64::MIN, f64::max)
+            - touch_z;
+        let expected = e * e * v * v / (2.0 * g);
+        assert!(
+            (apex - expected).abs() < 0.015 * expected + 1e-4,
+            "restitution {e}: rebound of {apex} m, Newton's law gives {expected} m"
+        );
+        // it bounces straight up, level
+        let last = frames.last().unwrap();
+        assert!(
+            last.base_pos[0].hypot(last.base_pos[1]) < 3e-3
+                && last.euler_deg[..2].iter().all(|a| a.abs() < 0.1),
+            "restitution {e}: it ends at {:?}, attitude {:?} deg",
+            last.base_pos,
+            last.euler_deg
+        );
+    }
+}
+
+#[test]
+fn a_bouncy_landing_changes_the_momentum_by_the_ground_impulse_plus_gravity() {
+    // the impulse balance holds with the bounce's impulses included
+    let robot = robot();
+    let sc = scenario(
+        &robot,
+        4.0,
+        0.05,
+        "base_velocity_mps = [0.0, 0.0, -0.2]",
+        "friction = 0.0\nrestitution = 0.6",
+    );
+    let frames = run(&robot, &sc);
+    let dt = 1.0 / sc.control_hz;
+    let m = robot.total_mass();
+    let impulse: f64 = frames[1..]
+        .iter()
+        .map(|f| f.ground.as_ref().unwrap().force_n * dt)
+        .sum();
+    let (p0, p1) = (
+        frames[0].linear_momentum,
+        frames.last().unwrap().linear_momentum,
+    );
+    let t = frames.last().unwrap().t - frames[0].t;
+    let expected = impulse - m * 0.05 * t;
+    let change = p1[2] - p0[2];
+    assert!(
+        (change - expected).abs() < 0.01 * impulse,
+        "momentum changed by {change} N s, ground impulse plus gravity {expected}"
+    );
+    // and it bounced: more impulse than stopping the fall takes
+    assert!(impulse > 1.2 * 0.2 * m, "{impulse} N s");
 }
 
 #[test]

@@ -234,6 +234,8 @@ pub struct GroundPlane {
     pub normal: [f64; 3],
     /// Coulomb friction coefficient.
     pub friction: f64,
+    /// Newton's coefficient of restitution of an impact on the ground.
+    pub restitution: f64,
     /// A landing's largest rebound speed, as a fraction of its impact speed.
     pub max_rebound_fraction: f64,
     /// A landing's longest time from the first contact to rest (s).
@@ -269,6 +271,7 @@ impl GroundPlane {
             point: [p.x, p.y, p.z],
             normal: [n.x, n.y, n.z],
             friction: g.friction,
+            restitution: g.restitution,
             max_rebound_fraction: astrodog_env::touchdown::MAX_REBOUND_FRACTION,
             rest_within_s: astrodog_env::touchdown::REST_WITHIN_S,
             rocks: Vec::new(),
@@ -384,6 +387,7 @@ mod tests {
             "under the origin along the normal"
         );
         assert_eq!(g.friction, 0.8);
+        assert_eq!(g.restitution, 0.0);
         sc.ground = None;
         assert_eq!(GroundPlane::of(&sc), None);
     }

@@ -19,6 +19,9 @@ const ROCK_COVER: f64 = 0.3;
 const ROCK_HEIGHT: (f64, f64) = (0.3, 1.0);
 /// A rock's footprint radius as a multiple of its height, drawn uniformly.
 const ROCK_WIDTH: (f64, f64) = (1.5, 3.0);
+/// The closing speed (m/s) below which an impact on the ground does not bounce (a
+/// resting foot gains `g dt` per physics step: 0.2 mm/s in 0.05 m/s^2 at 240 Hz).
+pub const RESTITUTION_MIN_SPEED_MPS: f64 = 2e-3;
 /// Clearance (m) between a rock's footprint and a link that starts near the ground.
 const ROCK_CLEARANCE_M: f64 = 0.06;
 
@@ -39,6 +42,13 @@ pub struct Ground {
     /// Coulomb friction coefficient between a link and the ground.
     #[serde(default = "default_friction")]
     pub friction: f64,
+    /// Newton's coefficient of restitution of an impact on the ground, in [0, 1]: a
+    /// link's point that meets the ground closing faster than
+    /// [`RESTITUTION_MIN_SPEED_MPS`] leaves it at this fraction of its closing speed
+    /// (along the normal, the robot's joints free during the impact). 0, the default:
+    /// the ground stops it.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub restitution: f64,
     /// The tallest rock (m) of a rough ground; 0 (the default) is a bare plane. Rocks
     /// are half-ellipsoids standing on the plane ([`Rock`]), 0.3 to 1 of this tall and
     /// 1.5 to 3 times as wide as tall, covering 30 % of a square of 8 m around the start.
@@ -93,6 +103,7 @@ impl Default for Ground {
             normal: None,
             slope_deg: None,
             friction: default_friction(),
+            restitution: 0.0,
             roughness_m: 0.0,
             seed: 0,
         }
@@ -134,6 +145,12 @@ impl Ground {
             return Err(format!(
                 "ground.friction = {} must be in [0, 10]",
                 self.friction
+            ));
+        }
+        if !(self.restitution.is_finite() && (0.0..=1.0).contains(&self.restitution)) {
+            return Err(format!(
+                "ground.restitution = {} must be in [0, 1]",
+                self.restitution
             ));
         }
         if !(self.roughness_m.is_finite() && (0.0..=0.3).contains(&self.roughness_m)) {
@@ -339,6 +356,20 @@ mod tests {
                     ..Ground::default()
                 },
                 "slope_deg",
+            ),
+            (
+                Ground {
+                    restitution: 1.5,
+                    ..Ground::default()
+                },
+                "restitution",
+            ),
+            (
+                Ground {
+                    restitution: f64::NAN,
+                    ..Ground::default()
+                },
+                "restitution",
             ),
             (
                 Ground {

@@ -29,7 +29,9 @@ pub use frame::{
     Frame, FrameRecord, GroundContact, Phase, SelfContact, TrajectoryHeader, REST_SPEED_MPS,
     TRAJECTORY_FORMAT,
 };
-pub use ground::{rock_height, Ground, Rock, ROCK_CELL_M, ROCK_FIELD_HALF_M};
+pub use ground::{
+    rock_height, Ground, Rock, RESTITUTION_MIN_SPEED_MPS, ROCK_CELL_M, ROCK_FIELD_HALF_M,
+};
 pub use hop::{Hop, TakeoffPlan};
 pub use perturb::Perturbation;
 pub use robot::{

@@ -20,7 +20,7 @@ use crate::attitude;
 use crate::config::{SelfCollision, SimConfig};
 use crate::error::{Result, SimError};
 use crate::frame::{Frame, GroundContact, Phase, SelfContact, REST_SPEED_MPS};
-use crate::ground::{rock_grid, Ground, Rock, ROCK_FIELD_HALF_M};
+use crate::ground::{rock_grid, Ground, Rock, RESTITUTION_MIN_SPEED_MPS, ROCK_FIELD_HALF_M};
 use crate::robot::{Inertial, Robot, NUM_JOINTS};
 
 mod ground_contact;
@@ -387,6 +387,13 @@ impl Sim {
             } else {
                 None
             };
+            // the velocities an impact on the ground bounces from
+            let u_before = self.bounces().then(|| {
+                self.mb()
+                    .generalized_velocity()
+                    .map(|x| x as f64)
+                    .into_owned()
+            });
             self.pipeline.step(
                 self.gravity,
                 &self.params,
@@ -405,7 +412,7 @@ impl Sim {
             let p_before = self.p_target;
             self.p_target += g * (self.total_mass * dt);
             self.c_target += (p_before + self.p_target) * (0.5 * dt / self.total_mass);
-            self.after_physics_step(start.as_ref(), &p_before);
+            self.after_physics_step(start.as_ref(), &p_before, u_before.as_ref());
         }
         self.t += 1.0 / self.cfg.control_hz;
         self.steps += 1;
@@ -416,9 +423,22 @@ impl Sim {
         self.check_finite()
     }
 
-    /// Joint limits, self-contact impulses, the speed limit, then the momentum the
-    /// flight must keep.
-    fn after_physics_step(&mut self, start: Option<&Snapshot>, p_start: &Vector3<f64>) {
+    /// Whether the ground is bouncy (a restitution above 0).
+    fn bounces(&self) -> bool {
+        self.cfg
+            .ground
+            .as_ref()
+            .is_some_and(|g| g.restitution > 0.0)
+    }
+
+    /// The ground's restitution, joint limits, self-contact impulses, the speed limit,
+    /// then the momentum the flight must keep.
+    fn after_physics_step(
+        &mut self,
+        start: Option<&Snapshot>,
+        p_start: &Vector3<f64>,
+        u_before: Option<&nalgebra::DVector<f64>>,
+    ) {
         let points = if self.cfg.self_collision == SelfCollision::Off {
             Vec::new()
         } else {
@@ -427,6 +447,9 @@ impl Sim {
         self.note_contacts(&points);
         // On the ground, external impulses change the momentum: no projection then
         let grounded = self.note_ground_contacts();
+        if let (true, Some(u)) = (grounded, u_before) {
+            self.ground_restitution(u);
+        }
         let project = self.cfg.momentum_projection && !grounded;
         // Limits, contact impulses and the speed clamp are internal: whatever their
         // numerics, they must leave the total momentum as rapier's step left it.

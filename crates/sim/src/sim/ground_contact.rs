@@ -27,9 +27,6 @@ impl Sim {
         };
     }
 
-    /// Adds the links touching the ground (a contact point within [`GROUND_TOUCH_M`],
-    /// or one that pushed) and the ground's normal impulse in this physics step to the
-    /// control step's report; whether the ground acted on the robot.
     /// Lays a rough ground's rocks around the plane under `centre` (the start): a
     /// heightfield on the ground's body, in the ground's collision groups, clear of the
     /// links that start near the ground.
@@ -90,6 +87,9 @@ impl Sim {
         &self.rocks
     }
 
+    /// Adds the links touching the ground (a contact point within [`GROUND_TOUCH_M`],
+    /// or one that pushed) and the ground's normal impulse in this physics step to the
+    /// control step's report; whether the ground acted on the robot.
     pub(super) fn note_ground_contacts(&mut self) -> bool {
         let mut acted = false;
         for gh in [self.ground_collider, self.rock_collider]
@@ -129,5 +129,71 @@ impl Sim {
             }
         }
         acted
+    }
+
+    /// Newton's restitution at the ground's impacts, after rapier's step (which stops
+    /// them: rapier's own restitution does not act at astrodog's speculative contacts).
+    /// Every contact point the ground pushed in this physics step gives a row, the speed
+    /// of the link's material point along the ground's normal: where it closed faster
+    /// than [`RESTITUTION_MIN_SPEED_MPS`] before the step (generalized velocities
+    /// `u_before`), it leaves at `restitution` times that speed; the other points do not
+    /// close. Non-negative impulses through the multibody's inverse mass matrix (the
+    /// joints free during the impact), solved together; they join the ground's impulse.
+    pub(super) fn ground_restitution(&mut self, u_before: &nalgebra::DVector<f64>) {
+        const ITERATIONS: usize = 50;
+        let Some(e) = self
+            .cfg
+            .ground
+            .as_ref()
+            .map(|g| g.restitution)
+            .filter(|e| *e > 0.0)
+        else {
+            return;
+        };
+        let ndofs = self.mb().ndofs();
+        let mut rows = Vec::new();
+        for gh in [self.ground_collider, self.rock_collider]
+            .into_iter()
+            .flatten()
+        {
+            for pair in self.narrow_phase.contact_pairs_with(gh) {
+                let ground_first = pair.collider1 == gh;
+                let other = if ground_first {
+                    pair.collider2
+                } else {
+                    pair.collider1
+                };
+                let Some(&(link, body)) = self.collider_link.get(&other) else {
+                    continue;
+                };
+                let (o, r) = self.collider_pose(other, body);
+                for m in pair.manifolds() {
+                    let n1 = nvec(m.data.normal);
+                    // the normal out of the ground, into the link
+                    let n = if ground_first { n1 } else { -n1 };
+                    for pt in m.points.iter().filter(|pt| pt.data.impulse > 0.0) {
+                        let local = if ground_first {
+                            pt.local_p2
+                        } else {
+                            pt.local_p1
+                        };
+                        let p = o + r * nvec(local);
+                        let mut g = nalgebra::DVector::<f64>::zeros(ndofs);
+                        self.add_point_direction(link, &p, &n, &mut g, 1.0);
+                        let closing = -g.dot(u_before);
+                        let target = if closing > RESTITUTION_MIN_SPEED_MPS {
+                            e * closing
+                        } else {
+                            0.0
+                        };
+                        rows.push((g, target));
+                    }
+                }
+            }
+        }
+        if rows.iter().any(|(_, target)| *target > 0.0) {
+            let impulses = self.apply_impulses(rows, ITERATIONS);
+            self.ground_impulse += impulses.iter().sum::<f64>();
+        }
     }
 }

@@ -3,17 +3,95 @@
 use super::*;
 
 impl Sim {
+    /// The world pose of a link's collider now, from its body's (of link `body`) pose:
+    /// the colliders' own poses lag behind astrodog's corrections.
+    pub(super) fn collider_pose(
+        &self,
+        h: ColliderHandle,
+        body: usize,
+    ) -> (Vector3<f64>, UnitQuaternion<f64>) {
+        let (o, r) = self.body_pose(body);
+        match self.colliders.get(h).and_then(|c| c.position_wrt_parent()) {
+            Some(rel) => (o + r * nvec(rel.translation), r * nquat(rel.rotation)),
+            None => (o, r),
+        }
+    }
+
+    /// Adds `sign` times the generalized direction of link `li`'s material point at `p`
+    /// along `n` to `out`: its dot with the generalized velocities is that point's speed
+    /// along `n`.
+    pub(super) fn add_point_direction(
+        &self,
+        li: usize,
+        p: &Vector3<f64>,
+        n: &Vector3<f64>,
+        out: &mut nalgebra::DVector<f64>,
+        sign: f64,
+    ) {
+        let b = self.body_of[li];
+        let (origin, rotation) = self.body_pose(b);
+        let com = origin + rotation * self.body_inertial[b].com;
+        let rn = (p - com).cross(n);
+        let j = self.mb().body_jacobian(self.link_ids[b]);
+        for &d in &self.chains[b] {
+            let v = n.x * j[(0, d)] as f64 + n.y * j[(1, d)] as f64 + n.z * j[(2, d)] as f64;
+            let w = rn.x * j[(3, d)] as f64 + rn.y * j[(4, d)] as f64 + rn.z * j[(5, d)] as f64;
+            out[d] += sign * (v + w);
+        }
+    }
+
+    /// Non-negative impulses along the multibody's inverse mass matrix times each row's
+    /// generalized direction g, such that `g . u` reaches at least the row's target speed
+    /// (projected Gauss-Seidel, `iterations` sweeps), applied to the generalized
+    /// velocities. Returns each row's impulse (all 0 where the solve fails).
+    pub(super) fn apply_impulses(
+        &mut self,
+        rows: Vec<(nalgebra::DVector<f64>, f64)>,
+        iterations: usize,
+    ) -> Vec<f64> {
+        let mut lambda = vec![0.0; rows.len()];
+        if rows.is_empty() {
+            return lambda;
+        }
+        let mb = self.mb();
+        let ndofs = mb.ndofs();
+        let lu = mb.inv_augmented_mass();
+        if lu.l().nrows() != ndofs {
+            return lambda;
+        }
+        // M^-1 G for every row in one solve
+        let mut minv =
+            nalgebra::DMatrix::<f32>::from_fn(ndofs, rows.len(), |r, c| rows[c].0[r] as f32);
+        if !lu.solve_mut(&mut minv) {
+            return lambda;
+        }
+        let minv: Vec<nalgebra::DVector<f64>> = (0..rows.len())
+            .map(|c| minv.column(c).map(|x| x as f64))
+            .collect();
+        let k: Vec<f64> = rows.iter().zip(&minv).map(|((g, _), m)| g.dot(m)).collect();
+        let mut u: nalgebra::DVector<f64> =
+            mb.generalized_velocity().map(|x| x as f64).into_owned();
+        for _ in 0..iterations {
+            for (i, (g, target)) in rows.iter().enumerate() {
+                if k[i] <= 1e-12 {
+                    continue;
+                }
+                let new = (lambda[i] + (target - g.dot(&u)) / k[i]).max(0.0);
+                u.axpy(new - lambda[i], &minv[i], 1.0);
+                lambda[i] = new;
+            }
+        }
+        let mut out = self.mb_mut().generalized_velocity_mut();
+        for d in 0..ndofs {
+            out[d] = u[d] as f32;
+        }
+        lambda
+    }
+
     /// Contact points between links as they stand now: every point of rapier's contact
     /// manifolds (found at the start of the physics step, up to the prediction distance
     /// apart) carried with its two links to their current poses.
     pub(super) fn contact_points(&self) -> Vec<ContactPoint> {
-        let pose_of = |h: ColliderHandle, li: usize| -> (Vector3<f64>, UnitQuaternion<f64>) {
-            let (o, r) = self.body_pose(li);
-            match self.colliders.get(h).and_then(|c| c.position_wrt_parent()) {
-                Some(rel) => (o + r * nvec(rel.translation), r * nquat(rel.rotation)),
-                None => (o, r),
-            }
-        };
         let mut out = Vec::new();
         for pair in self.narrow_phase.contact_pairs() {
             let (Some(&(a, body_a)), Some(&(b, body_b))) = (
@@ -22,8 +100,8 @@ impl Sim {
             ) else {
                 continue;
             };
-            let (o1, r1) = pose_of(pair.collider1, body_a);
-            let (o2, r2) = pose_of(pair.collider2, body_b);
+            let (o1, r1) = self.collider_pose(pair.collider1, body_a);
+            let (o2, r2) = self.collider_pose(pair.collider2, body_b);
             for m in pair.manifolds() {
                 let n = r1 * nvec(m.local_n1);
                 for pt in &m.points {
@@ -71,39 +149,9 @@ impl Sim {
         const PUSH_OUT: f64 = 0.2; // fraction of a penetration removed per physics step
         const MAX_PUSH_SPEED: f64 = 0.5; // m/s
         let dt = self.cfg.physics_dt();
-        let mb = self.mb();
-        let ndofs = mb.ndofs();
-        let lu = mb.inv_augmented_mass();
-        if lu.l().nrows() != ndofs {
-            return;
-        }
-        struct Row {
-            g: nalgebra::DVector<f64>,
-            minv_g: nalgebra::DVector<f64>,
-            k: f64,
-            gap: f64,
-            lambda: f64,
-        }
-        // G(link, p, n): the generalized direction whose dot with u is the speed of the
-        // link's material point at p along n.
-        let direction = |li: usize,
-                         p: &Vector3<f64>,
-                         n: &Vector3<f64>,
-                         out: &mut nalgebra::DVector<f64>,
-                         sign: f64| {
-            let b = self.body_of[li];
-            let (origin, rotation) = self.body_pose(b);
-            let com = origin + rotation * self.body_inertial[b].com;
-            let rn = (p - com).cross(n);
-            let j = mb.body_jacobian(self.link_ids[b]);
-            for &d in &self.chains[b] {
-                let v = n.x * j[(0, d)] as f64 + n.y * j[(1, d)] as f64 + n.z * j[(2, d)] as f64;
-                let w = rn.x * j[(3, d)] as f64 + rn.y * j[(4, d)] as f64 + rn.z * j[(5, d)] as f64;
-                out[d] += sign * (v + w);
-            }
-        };
+        let ndofs = self.mb().ndofs();
         let prediction = self.params.prediction_distance() as f64;
-        let mut gs: Vec<(nalgebra::DVector<f64>, f64)> = Vec::new();
+        let mut rows = Vec::new();
         for &ContactPoint {
             a,
             b,
@@ -115,53 +163,17 @@ impl Sim {
             if gap > prediction {
                 continue;
             }
+            // equal and opposite unit forces at one point on the two links: internal
             let mut g = nalgebra::DVector::<f64>::zeros(ndofs);
-            direction(b, &p, &n, &mut g, 1.0);
-            direction(a, &p, &n, &mut g, -1.0);
-            gs.push((g, gap));
+            self.add_point_direction(b, &p, &n, &mut g, 1.0);
+            self.add_point_direction(a, &p, &n, &mut g, -1.0);
+            let target = if gap < 0.0 {
+                (PUSH_OUT * -gap / dt).min(MAX_PUSH_SPEED)
+            } else {
+                -gap / dt
+            };
+            rows.push((g, target));
         }
-        if gs.is_empty() {
-            return;
-        }
-        // M^-1 G for every row in one solve
-        let mut minv = nalgebra::DMatrix::<f32>::from_fn(ndofs, gs.len(), |r, c| gs[c].0[r] as f32);
-        if !lu.solve_mut(&mut minv) {
-            return;
-        }
-        let mut rows: Vec<Row> = Vec::with_capacity(gs.len());
-        for (c, (g, gap)) in gs.into_iter().enumerate() {
-            let minv_g = minv.column(c).map(|x| x as f64);
-            let k = g.dot(&minv_g);
-            if k > 1e-12 {
-                rows.push(Row {
-                    g,
-                    minv_g,
-                    k,
-                    gap,
-                    lambda: 0.0,
-                });
-            }
-        }
-        if rows.is_empty() {
-            return;
-        }
-        let mut u: nalgebra::DVector<f64> =
-            mb.generalized_velocity().map(|x| x as f64).into_owned();
-        for _ in 0..ITERATIONS {
-            for row in rows.iter_mut() {
-                let target = if row.gap < 0.0 {
-                    (PUSH_OUT * -row.gap / dt).min(MAX_PUSH_SPEED)
-                } else {
-                    -row.gap / dt
-                };
-                let new = (row.lambda + (target - row.g.dot(&u)) / row.k).max(0.0);
-                u.axpy(new - row.lambda, &row.minv_g, 1.0);
-                row.lambda = new;
-            }
-        }
-        let mut out = self.mb_mut().generalized_velocity_mut();
-        for d in 0..ndofs {
-            out[d] = u[d] as f32;
-        }
+        self.apply_impulses(rows, ITERATIONS);
     }
 }
