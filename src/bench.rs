@@ -313,6 +313,8 @@ struct TrainingReport {
     batch_steps: usize,
     decimation: usize,
     updates: usize,
+    /// The rollouts' random streams: `environment` or `worker`.
+    streams: String,
     runs: Vec<RolloutMeasure>,
     /// Rollout throughput of the most threads over one thread's.
     speedup: f64,
@@ -320,14 +322,23 @@ struct TrainingReport {
 
 /// `astrodog bench --training CONFIG`: rollout throughput and PPO update time of a
 /// training config on 1 thread and on every core, with a freshly initialised policy.
-pub fn training(robot: Robot, config: &std::path::Path, updates: usize, json: bool) -> Result<()> {
+pub fn training(
+    robot: Robot,
+    config: &std::path::Path,
+    updates: usize,
+    streams: Option<astrodog_train::Streams>,
+    json: bool,
+) -> Result<()> {
     use astrodog_ppo::Ppo;
     use astrodog_train::{rollout, TrainConfig};
     anyhow::ensure!(
         (1..=100).contains(&updates),
         "--updates must be in [1, 100]"
     );
-    let loaded = TrainConfig::load(config)?;
+    let mut loaded = TrainConfig::load(config)?;
+    if let Some(s) = streams {
+        loaded.config.run.streams = s;
+    }
     let cfg = &loaded.config;
     let obs_dim = cfg.task.observation().len();
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
@@ -376,6 +387,7 @@ pub fn training(robot: Robot, config: &std::path::Path, updates: usize, json: bo
         batch_steps: cfg.run.batch_steps,
         decimation: cfg.task.decimation,
         updates,
+        streams: format!("{:?}", cfg.run.streams).to_lowercase(),
         runs,
         speedup,
     };
@@ -383,8 +395,13 @@ pub fn training(robot: Robot, config: &std::path::Path, updates: usize, json: bo
         println!("{}", serde_json::to_string(&report)?);
     } else {
         println!(
-            "{} ({} control steps per batch, decimation {}, {} updates, {})",
-            report.config, report.batch_steps, report.decimation, updates, report.machine
+            "{} ({} control steps per batch, decimation {}, {} updates, {} streams, {})",
+            report.config,
+            report.batch_steps,
+            report.decimation,
+            updates,
+            report.streams,
+            report.machine
         );
         println!(
             "{:>7} {:>12} {:>12} {:>9} {:>10} {:>10} {:>13}",

@@ -52,6 +52,10 @@ enum Command {
         /// Updates per measurement with --training.
         #[arg(long, default_value_t = 3)]
         updates: usize,
+        /// With --training: the rollouts' random streams instead of the config's
+        /// (`environment`: one per environment, work stealing; `worker`: one per thread).
+        #[arg(long, value_parser = parse_streams)]
+        streams: Option<astrodog_train::Streams>,
     },
     /// Train a policy with PPO.
     Train(learn::TrainArgs),
@@ -179,8 +183,9 @@ fn main() -> ExitCode {
             seconds,
             training,
             updates,
+            streams,
         } => load_robot(&urdf).and_then(|r| match training {
-            Some(cfg) => bench::training(r, &cfg, updates, json),
+            Some(cfg) => bench::training(r, &cfg, updates, streams, json),
             None => bench::run(r, json, seconds),
         }),
         Command::Serve(args) => serve::run(args),
@@ -199,5 +204,14 @@ fn main() -> ExitCode {
             eprintln!("error: {}", one_line(&e));
             ExitCode::FAILURE
         }
+    }
+}
+
+/// `--streams`: `environment` or `worker`.
+fn parse_streams(s: &str) -> std::result::Result<astrodog_train::Streams, String> {
+    match s {
+        "environment" => Ok(astrodog_train::Streams::Environment),
+        "worker" => Ok(astrodog_train::Streams::Worker),
+        other => Err(format!("{other:?}: expected environment or worker")),
     }
 }

@@ -56,6 +56,32 @@ pub struct RunConfig {
     /// explore less than the run it starts from (None, the default: the policy's).
     #[serde(default)]
     pub init_log_std: Option<f64>,
+    /// Where a rollout's random draws (episode starts, perturbations, action noise) come
+    /// from ([`Streams`]): a stream per environment, the default, or per worker thread.
+    #[serde(default, skip_serializing_if = "Streams::is_environment")]
+    pub streams: Streams,
+}
+
+/// Where a rollout's random draws come from.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Streams {
+    /// A stream per environment and update (the default): a run is the same on any
+    /// number of threads or Ray actors, and the environments go to the cores by work
+    /// stealing, one at a time, each with its own inference.
+    #[default]
+    Environment,
+    /// A stream per worker over a fixed contiguous group of environments (`run.envs`
+    /// split over the threads, inference batched over the group): a run depends on the
+    /// thread count. The scheme the shipped policies were trained with; their configs
+    /// name it, so that their commands reproduce them.
+    Worker,
+}
+
+impl Streams {
+    fn is_environment(&self) -> bool {
+        *self == Streams::Environment
+    }
 }
 
 fn default_batch() -> usize {

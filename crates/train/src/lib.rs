@@ -12,7 +12,7 @@ mod policy;
 pub mod rollout;
 mod trainer;
 
-pub use config::{LoadedConfig, RunConfig, TrainConfig};
+pub use config::{LoadedConfig, RunConfig, Streams, TrainConfig};
 pub use policy::{build_controller, ControllerSpec, PolicyController};
 pub use trainer::{
     checkpoint_path, metrics_path, policy_metadata, policy_path, read_metrics, train, TrainOptions,

@@ -1,7 +1,11 @@
-//! Rollouts on every core. The environments are split into one fixed group per worker;
-//! each worker steps its group with batched inference (one forward pass per control
-//! step for all its environments) and its own seeded random stream, so the same seed
-//! and thread count give bit-identical rollouts.
+//! Rollouts on every core. With a random stream per environment (`[run] streams`, the
+//! default) each environment of an update runs on its own, with its own seeded stream
+//! and inference, and the environments go to the threads by work stealing: the same
+//! seed gives bit-identical rollouts on any number of threads, or of Ray actors. With a
+//! stream per worker the environments are split into one fixed contiguous group per
+//! worker, each stepped with batched inference (one forward pass per control step for
+//! the group) and the worker's stream: the same seed and thread count give bit-identical
+//! rollouts.
 
 use std::time::Instant;
 
@@ -12,7 +16,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
-use crate::config::TrainConfig;
+use crate::config::{Streams, TrainConfig};
 use crate::TrainError;
 
 /// What a rollout measured besides its transitions.
@@ -88,24 +92,39 @@ pub fn collect(
     pool: &rayon::ThreadPool,
 ) -> Result<(Rollout, RolloutStats), TrainError> {
     let start = Instant::now();
-    let workers = pool.current_num_threads().min(cfg.run.envs).max(1);
-    let bounds = worker_bounds(cfg.run.envs, workers);
-    let parts: Vec<Result<RolloutPart, TrainError>> = pool.install(|| {
-        (0..workers)
-            .into_par_iter()
-            .map(|w| {
-                collect_part(
-                    ppo,
-                    robot,
-                    scenario,
-                    cfg,
-                    update,
-                    w as u64,
-                    bounds[w]..bounds[w + 1],
-                )
+    let parts: Vec<Result<RolloutPart, TrainError>> = match cfg.run.streams {
+        // one environment per task: a thread that finishes takes the next
+        Streams::Environment => pool.install(|| {
+            (0..cfg.run.envs)
+                .into_par_iter()
+                .with_max_len(1)
+                .map(|e| {
+                    let seed = stream_seed(cfg.run.seed, update, e as u64);
+                    run_group(ppo, robot, scenario, cfg, seed, 1)
+                })
+                .collect()
+        }),
+        Streams::Worker => {
+            let workers = pool.current_num_threads().min(cfg.run.envs).max(1);
+            let bounds = worker_bounds(cfg.run.envs, workers);
+            pool.install(|| {
+                (0..workers)
+                    .into_par_iter()
+                    .map(|w| {
+                        collect_part(
+                            ppo,
+                            robot,
+                            scenario,
+                            cfg,
+                            update,
+                            w as u64,
+                            bounds[w]..bounds[w + 1],
+                        )
+                    })
+                    .collect()
             })
-            .collect()
-    });
+        }
+    };
     let parts: Vec<RolloutPart> = parts.into_iter().collect::<Result<_, _>>()?;
     let (rollout, mut stats) = assemble(&parts, cfg)?;
     stats.wall_s = start.elapsed().as_secs_f64();
@@ -139,9 +158,15 @@ pub fn assemble(
         r.validate()
             .map_err(|e| TrainError::Ppo(format!("rollout part {w}: {e}")))?;
     }
+    Ok(interleave(parts, steps, obs_dim))
+}
+
+/// The parts' time-major transitions as one time-major rollout (their environments in
+/// part order) and their summed statistics (`wall_s` left at 0).
+fn interleave(parts: &[RolloutPart], steps: usize, obs_dim: usize) -> (Rollout, RolloutStats) {
+    let n_envs = parts.iter().map(|p| p.transitions.envs).sum();
     let mut rollout = Rollout::new(n_envs, steps, obs_dim, NUM_JOINTS);
     let mut stats = RolloutStats::default();
-    // interleave the workers' time-major parts into one time-major rollout
     for t in 0..steps {
         for p in parts.iter().map(|p| &p.transitions) {
             let (a, b) = (t * p.envs, (t + 1) * p.envs);
@@ -164,12 +189,13 @@ pub fn assemble(
             .extend_from_slice(&p.transitions.last_values);
         stats.merge(&p.stats);
     }
-    Ok((rollout, stats))
+    (rollout, stats)
 }
 
 /// One worker's share of update `update`'s rollout: the environments `envs` (of the
-/// config's `run.envs`), stepped with `ppo` acting and worker `worker`'s random stream,
-/// so that the same (seed, update, worker, envs) give the same part on any machine.
+/// config's `run.envs`) with `ppo` acting, each on its own stream (`streams =
+/// "environment"`: `worker` plays no part) or together on worker `worker`'s, so that the
+/// same (seed, update, worker, envs) give the same part on any machine.
 pub fn collect_part(
     ppo: &Ppo,
     robot: &Robot,
@@ -191,11 +217,44 @@ pub fn collect_part(
             "the learner's observation or action size differs from the config's".into(),
         ));
     }
-    let n = envs.len();
+    match cfg.run.streams {
+        Streams::Worker => {
+            let seed = stream_seed(cfg.run.seed, update, worker);
+            let mut part = run_group(ppo, robot, scenario, cfg, seed, envs.len())?;
+            part.stats.wall_s = start.elapsed().as_secs_f64();
+            Ok(part)
+        }
+        Streams::Environment => {
+            let parts = envs
+                .map(|e| {
+                    let seed = stream_seed(cfg.run.seed, update, e as u64);
+                    run_group(ppo, robot, scenario, cfg, seed, 1)
+                })
+                .collect::<Result<Vec<_>, _>>()?;
+            let (transitions, mut stats) =
+                interleave(&parts, cfg.steps_per_env(), cfg.task.observation().len());
+            stats.wall_s = start.elapsed().as_secs_f64();
+            Ok(RolloutPart { transitions, stats })
+        }
+    }
+}
+
+/// `n` environments stepped together for one update's `steps_per_env` steps, drawing
+/// their episodes and action noise from one stream seeded `seed`, with batched
+/// inference.
+fn run_group(
+    ppo: &Ppo,
+    robot: &Robot,
+    scenario: &Scenario,
+    cfg: &TrainConfig,
+    seed: u64,
+    n: usize,
+) -> Result<RolloutPart, TrainError> {
+    let start = Instant::now();
     let steps = cfg.steps_per_env();
     let obs_dim = cfg.task.observation().len();
-    let mut rng = ChaCha8Rng::seed_from_u64(stream_seed(cfg.run.seed, update, worker));
-    let mut envs: Vec<MdpEnv> = envs
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut envs: Vec<MdpEnv> = (0..n)
         .map(|_| MdpEnv::new(robot, scenario, &cfg.task, &cfg.reward, &mut rng))
         .collect::<Result<_, _>>()
         .map_err(|e| TrainError::Sim(e.to_string()))?;

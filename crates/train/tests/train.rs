@@ -352,3 +352,46 @@ fn planar_and_free_floating_policies_refuse_each_others_scenarios() {
         assert!(err.contains(&format!("is {kind}")), "{err}");
     }
 }
+
+#[test]
+fn a_run_with_a_stream_per_environment_is_the_same_on_any_number_of_threads() {
+    let dir = tmp("threads");
+    let text = std::fs::read_to_string(tiny_config(&dir, "")).unwrap();
+    let config = |name: &str, threads: usize, extra: &str| {
+        let p = dir.join(format!("{name}.train.toml"));
+        let t = text.replace("threads = 2\n", &format!("threads = {threads}\n{extra}"));
+        std::fs::write(&p, t).unwrap();
+        p
+    };
+    let mut runs = Vec::new();
+    for threads in [1, 2, 3] {
+        let out = dir.join(format!("env{threads}"));
+        run(
+            &config(&format!("env{threads}"), threads, ""),
+            &out,
+            None,
+            false,
+        )
+        .unwrap();
+        runs.push((
+            learning_columns(&out),
+            actions(&out.join("policy.safetensors")),
+        ));
+    }
+    assert_eq!(runs[0], runs[1], "1 and 2 threads");
+    assert_eq!(runs[0], runs[2], "1 and 3 threads");
+    // a stream per worker: the thread count changes the run
+    let mut worker = Vec::new();
+    for threads in [1, 2] {
+        let out = dir.join(format!("worker{threads}"));
+        let cfg = config(
+            &format!("worker{threads}"),
+            threads,
+            "streams = \"worker\"\n",
+        );
+        run(&cfg, &out, None, false).unwrap();
+        worker.push(learning_columns(&out));
+    }
+    assert_ne!(worker[0], worker[1]);
+    assert_ne!(worker[0], runs[0].0, "the two schemes draw differently");
+}
