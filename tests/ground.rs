@@ -80,17 +80,23 @@ fn a_robot_standing_on_the_ground_stays_at_rest_for_a_minute() {
 }
 
 #[test]
-fn a_landing_changes_the_momentum_by_the_ground_impulse_plus_gravity() {
+fn a_landing_changes_the_momentum_by_the_ground_impulse_plus_gravity_bouncy_or_not() {
     let robot = robot();
+    for restitution in [0.0, 0.6] {
+        landing_impulse_balance(&robot, restitution);
+    }
+}
+
+fn landing_impulse_balance(robot: &Robot, restitution: f64) {
     // frictionless: the ground's impulse is its normal impulse, straight up
     let sc = scenario(
-        &robot,
+        robot,
         4.0,
         0.05,
         "base_velocity_mps = [0.0, 0.0, -0.2]",
-        "friction = 0.0",
+        &format!("friction = 0.0\nrestitution = {restitution}"),
     );
-    let frames = run(&robot, &sc);
+    let frames = run(robot, &sc);
     let dt = 1.0 / sc.control_hz;
     let m = robot.total_mass();
     let impulse: f64 = frames[1..]
@@ -123,6 +129,10 @@ fn a_landing_changes_the_momentum_by_the_ground_impulse_plus_gravity() {
         p1[0].hypot(p1[1]) < 0.01 * impulse,
         "a frictionless level ground pushes straight up: {p1:?}"
     );
+    if restitution > 0.0 {
+        // it bounced: more impulse than stopping the fall takes
+        assert!(impulse > 1.2 * 0.2 * m, "{impulse} N s");
+    }
     // before the landing, free flight: momentum changes by gravity alone
     for w in frames[..first].windows(2) {
         let dp = w[1].linear_momentum[2] - w[0].linear_momentum[2];
@@ -257,39 +267,6 @@ fn a_rigid_drop_rebounds_to_the_height_its_restitution_gives() {
             last.euler_deg
         );
     }
-}
-
-#[test]
-fn a_bouncy_landing_changes_the_momentum_by_the_ground_impulse_plus_gravity() {
-    // the impulse balance holds with the bounce's impulses included
-    let robot = robot();
-    let sc = scenario(
-        &robot,
-        4.0,
-        0.05,
-        "base_velocity_mps = [0.0, 0.0, -0.2]",
-        "friction = 0.0\nrestitution = 0.6",
-    );
-    let frames = run(&robot, &sc);
-    let dt = 1.0 / sc.control_hz;
-    let m = robot.total_mass();
-    let impulse: f64 = frames[1..]
-        .iter()
-        .map(|f| f.ground.as_ref().unwrap().force_n * dt)
-        .sum();
-    let (p0, p1) = (
-        frames[0].linear_momentum,
-        frames.last().unwrap().linear_momentum,
-    );
-    let t = frames.last().unwrap().t - frames[0].t;
-    let expected = impulse - m * 0.05 * t;
-    let change = p1[2] - p0[2];
-    assert!(
-        (change - expected).abs() < 0.01 * impulse,
-        "momentum changed by {change} N s, ground impulse plus gravity {expected}"
-    );
-    // and it bounced: more impulse than stopping the fall takes
-    assert!(impulse > 1.2 * 0.2 * m, "{impulse} N s");
 }
 
 #[test]
