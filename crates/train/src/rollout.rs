@@ -98,10 +98,7 @@ pub fn collect(
             (0..cfg.run.envs)
                 .into_par_iter()
                 .with_max_len(1)
-                .map(|e| {
-                    let seed = stream_seed(cfg.run.seed, update, e as u64);
-                    run_group(ppo, robot, scenario, cfg, seed, 1)
-                })
+                .map(|e| run_env(ppo, robot, scenario, cfg, update, e))
                 .collect()
         }),
         Streams::Worker => {
@@ -226,10 +223,7 @@ pub fn collect_part(
         }
         Streams::Environment => {
             let parts = envs
-                .map(|e| {
-                    let seed = stream_seed(cfg.run.seed, update, e as u64);
-                    run_group(ppo, robot, scenario, cfg, seed, 1)
-                })
+                .map(|e| run_env(ppo, robot, scenario, cfg, update, e))
                 .collect::<Result<Vec<_>, _>>()?;
             let (transitions, mut stats) =
                 interleave(&parts, cfg.steps_per_env(), cfg.task.observation().len());
@@ -237,6 +231,20 @@ pub fn collect_part(
             Ok(RolloutPart { transitions, stats })
         }
     }
+}
+
+/// Environment `e` of update `update` alone, on its own stream (`streams =
+/// "environment"`).
+fn run_env(
+    ppo: &Ppo,
+    robot: &Robot,
+    scenario: &Scenario,
+    cfg: &TrainConfig,
+    update: u64,
+    e: usize,
+) -> Result<RolloutPart, TrainError> {
+    let seed = stream_seed(cfg.run.seed, update, e as u64);
+    run_group(ppo, robot, scenario, cfg, seed, 1)
 }
 
 /// `n` environments stepped together for one update's `steps_per_env` steps, drawing
