@@ -1,6 +1,7 @@
 //! The shipped policies on the public evaluation sets (tests/scenarios/eval/): each
 //! reaches its success target in the `fast` fidelity it trained in, and loses no more
-//! than 5 points when the same set runs in `accurate`.
+//! than 5 points when the same set runs in `accurate` (the robust policy: landing-ready,
+//! no more than 3 points).
 
 mod common;
 
@@ -10,8 +11,15 @@ use astrodog_train::PolicyController;
 use common::{repo, robot};
 use rayon::prelude::*;
 
-/// Successes and episodes of a policy on an evaluation set.
-fn evaluate(policy: &str, set: &str, fidelity: Fidelity) -> (usize, usize) {
+/// What an episode is judged by.
+#[derive(Clone, Copy)]
+enum Outcome {
+    Success,
+    LandingReady,
+}
+
+/// Episodes with the outcome, and episodes, of a policy on an evaluation set.
+fn evaluate(policy: &str, set: &str, fidelity: Fidelity, outcome: Outcome) -> (usize, usize) {
     let robot = robot();
     let files = common::files(&format!("tests/scenarios/eval/{set}"), "toml");
     assert!(!files.is_empty(), "no scenarios in the {set} set");
@@ -24,26 +32,34 @@ fn evaluate(policy: &str, set: &str, fidelity: Fidelity) -> (usize, usize) {
             let sim = sc.build_sim(&robot, Some(fidelity)).unwrap();
             let mut ep = Episode::new(sim, sc);
             let s = run_episode(&mut ep, &mut c, RewardConfig::default(), &mut []).unwrap();
-            s.success == Some(true)
+            match outcome {
+                Outcome::Success => s.success == Some(true),
+                Outcome::LandingReady => s.landing_ready == Some(true),
+            }
         })
         .count();
     (wins, files.len())
 }
 
-/// Asserts the targets of a policy on its set: `target` in fast, within 5 points of
+/// Asserts the targets of a policy on its set: `target` in fast, within `points` of
 /// that in accurate.
-fn check(policy: &str, set: &str, target: f64) {
-    let (fast, n) = evaluate(policy, set, Fidelity::Fast);
-    let (accurate, _) = evaluate(policy, set, Fidelity::Accurate);
+fn check_by(policy: &str, set: &str, outcome: Outcome, target: f64, points: f64) {
+    let (fast, n) = evaluate(policy, set, Fidelity::Fast, outcome);
+    let (accurate, _) = evaluate(policy, set, Fidelity::Accurate, outcome);
     let rate = |k: usize| k as f64 / n as f64;
     assert!(
         rate(fast) >= target,
         "{policy}: {fast} of {n} in fast, below the target {target}"
     );
     assert!(
-        rate(accurate) >= rate(fast) - 0.05,
+        rate(accurate) >= rate(fast) - points - 1e-9,
         "{policy}: {accurate} of {n} in accurate against {fast} in fast"
     );
+}
+
+/// Asserts a policy's success target on its set, within 5 points in accurate.
+fn check(policy: &str, set: &str, target: f64) {
+    check_by(policy, set, Outcome::Success, target, 0.05);
 }
 
 #[test]
@@ -69,4 +85,9 @@ fn airbearing_policy_levels_the_planar_platform() {
 #[test]
 fn attitude_policy_levels_the_robot_from_three_axis_starts() {
     check("attitude", "attitude", 0.90);
+}
+
+#[test]
+fn robust_policy_lands_ready_from_perturbed_tumbling_takeoffs() {
+    check_by("robust", "robust", Outcome::LandingReady, 0.95, 0.03);
 }

@@ -89,6 +89,18 @@ def with_hold(src, dst, seconds, pose):
     return dst
 
 
+def test_an_aimed_hold_aims_the_observation_until_the_hold_starts(tmp_path):
+    pitch, scenario = ROOT / "policies/pitch.safetensors", ROOT / "tests/scenarios/pitch.toml"
+    aimed = astrodog.Flight(scenario, with_hold(pitch, tmp_path / "aim.safetensors", 2.0, "aim"))
+    steered = astrodog.Flight(scenario, with_hold(pitch, tmp_path / "steer.safetensors", 2.0, "steer"))
+    sc = aimed.scenario
+    start_t = (sc["steps"] - int(2.0 * sc["control_hz"])) / sc["control_hz"]
+    # tumbling: the aim (where the hold's drift starts) is not the goal
+    state = (sc["initial_joints"], [0.0] * 12, [1.0, 0.0, 0.0, 0.0], [0.2, -0.1, 0.1], [0.0] * 12)
+    assert not np.allclose(aimed.observe(*state, t=1.0), steered.observe(*state, t=1.0))
+    assert np.allclose(aimed.observe(*state, t=start_t), steered.observe(*state, t=start_t))
+
+
 def test_a_steered_landing_hold_decides_from_the_state_every_decimation_steps(tmp_path):
     policy = with_hold(ROOT / "policies/pitch.safetensors", tmp_path / "steer.safetensors", 2.0, "steer")
     flight = astrodog.Flight(ROOT / "tests/scenarios/pitch.toml", policy)

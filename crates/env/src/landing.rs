@@ -97,7 +97,8 @@ impl Steering {
 
     /// The attitude the trunk reaches at the landing, `t` seconds on, if the legs hold
     /// the landing pose from now: the torque-free motion of a rigid body of the nominal
-    /// robot's inertia in that pose with momentum `l` (world frame), integrated with classical Runge-Kutta.
+    /// robot's inertia in that pose with momentum `l` (world frame), integrated with
+    /// classical Runge-Kutta (backwards in time for a negative `t`).
     pub fn predict(&self, q: UnitQuaternion<f64>, l: &Vector3<f64>, t: f64) -> UnitQuaternion<f64> {
         let deriv = |x: &nalgebra::Quaternion<f64>| {
             let r = UnitQuaternion::from_quaternion(*x);
@@ -114,6 +115,24 @@ impl Steering {
             x = (x + (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0)).normalize();
         }
         UnitQuaternion::from_quaternion(x)
+    }
+
+    /// The attitude the flight should reach before a hold of `lead_s` seconds (the
+    /// aimed hold, [`crate::HoldPose::Aim`]): the one from which the tumble, the legs
+    /// holding the landing pose, carries the trunk onto the goal in `lead_s` (the
+    /// prediction of [`Steering::predict`] run backwards from the goal, at the heading
+    /// the drift from the present attitude ends in when the goal's heading is free). The momentum is the sensed state's,
+    /// through the nominal robot's centroidal map.
+    pub fn aim(&self, s: &Sensed, lead_s: f64) -> Goal {
+        let (ic, hm) = centroidal_map(&self.robot, &s.q);
+        let qd = SVector::<f64, NUM_JOINTS>::from_column_slice(&s.qd);
+        let l = s.attitude * (ic * s.body_rate + hm * qd);
+        // the goal at the heading the drift brings
+        let landing = self.goal.nearest(&self.predict(s.attitude, &l, lead_s));
+        Goal {
+            target: self.predict(landing, &l, -lead_s),
+            free_yaw: self.goal.free_yaw,
+        }
     }
 
     /// The targets for a sensed state, the decision lasting `dt` seconds. In the last
@@ -270,6 +289,52 @@ mod tests {
             off < 0.5,
             "prediction {off:.3} deg off the simulated landing"
         );
+    }
+
+    #[test]
+    fn the_aim_of_a_still_tumble_is_where_it_started() {
+        // legs still in the nominal pose (the free flight's landing pose), a tumble
+        // carries the trunk from `start` to `end` in 3 s: aimed at `end` 3 s ahead, the
+        // flight must be at `start` now
+        let robot = Robot::a1();
+        let sc = scenario(
+            "[initial]\nattitude_deg = [30.0, -20.0, 10.0]\nbody_rate_dps = [8.0, 5.0, -6.0]\n",
+        );
+        let mut sim = sc.build_sim(&robot, None).unwrap();
+        let still = robot.nominal_pose();
+        let sensed = Sensed {
+            t: 0.0,
+            time_left: 3.0,
+            q: sim.joint_positions(),
+            qd: sim.joint_velocities(),
+            attitude: sim.attitude(),
+            body_rate: sim.body_rate(),
+            touching_ground: false,
+            com_velocity: None,
+            aim: None,
+        };
+        let start = sim.attitude();
+        for _ in 0..(3.0 * 240.0) as usize {
+            sim.step(&still).unwrap();
+        }
+        let end = sim.attitude();
+        for free_yaw in [false, true] {
+            let goal = Goal {
+                target: end,
+                free_yaw,
+            };
+            let st = Steering::new(&robot, goal, 1.0, 0.1, still);
+            let aim = st.aim(&sensed, 3.0);
+            let off = aim.error(&start).norm().to_degrees();
+            assert!(
+                (start.inverse() * end).angle().to_degrees() > 20.0,
+                "the tumble turns the trunk"
+            );
+            assert!(
+                off < 0.5,
+                "aim {off:.3} deg off the start (free yaw {free_yaw})"
+            );
+        }
     }
 
     /// Steps a steered episode of a scenario; returns the final attitude error (deg)

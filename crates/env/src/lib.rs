@@ -24,7 +24,9 @@ pub use runner::{
     run_episode, run_stepper, Episode, EpisodeMeter, EpisodeSummary, FrameSink, StepRecord,
     LANDING_MAX_JOINT_SPEED_RMS, LANDING_WINDOW_S,
 };
-pub use stepper::{decides_at, hold_start, steers_at, Hold, HoldPose, Sensed, Stepper, FEET};
+pub use stepper::{
+    aim_at, decides_at, hold_start, steers_at, Hold, HoldPose, Sensed, Stepper, FEET,
+};
 pub use takeoff::{HopMeter, HopSummary, Takeoff};
 pub use touchdown::{CompliantLanding, TouchdownMeter, TouchdownSummary};
 pub use trajectory::{TrajectoryFile, TrajectoryWriter};

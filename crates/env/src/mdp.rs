@@ -166,8 +166,11 @@ impl ObservationSpec {
     }
 
     /// Writes the observation of a sensed state into `out` (`previous` is the previous
-    /// normalised action, read only when the spec observes it).
+    /// normalised action, read only when the spec observes it). Attitudes are relative
+    /// to the goal, or to the sensed aim where an aimed hold gives one
+    /// ([`Sensed::aim`]).
     pub fn write(&self, sensed: &Sensed, goal: &Goal, previous: &[f32], out: &mut [f32]) {
+        let goal = sensed.aim.as_ref().unwrap_or(goal);
         observe(
             &sensed.q,
             &sensed.qd,
@@ -916,6 +919,7 @@ mod tests {
             body_rate: nalgebra::Vector3::new(0.1, -0.2, 0.3),
             touching_ground: false,
             com_velocity: None,
+            aim: None,
         };
         let goal = Goal::from_euler([0.0; 3], false);
         let previous: [f32; NUM_JOINTS] = std::array::from_fn(|k| k as f32 * 0.25 - 1.0);

@@ -45,6 +45,9 @@ pub struct Sensed {
     /// it, in a scenario with a ground (the simulator's own; None in free flight, where
     /// no controller needs it).
     pub com_velocity: Option<Vector3<f64>>,
+    /// The goal the flight controller aims for before an aimed landing hold
+    /// ([`HoldPose::Aim`], [`crate::landing::Steering::aim`]); None: the scenario's goal.
+    pub aim: Option<Goal>,
 }
 
 /// What the drive holds in the landing hold.
@@ -62,6 +65,10 @@ pub enum HoldPose {
     /// they turn the trunk onto its landing attitude, then hold still for the last
     /// [`crate::landing::STILL_S`].
     Steer,
+    /// The steered landing, aimed: as [`HoldPose::Steer`], and before the hold the
+    /// flight controller aims not at the goal but at the attitude from which the hold's
+    /// drift carries the trunk onto it ([`crate::landing::Steering::aim`]).
+    Aim,
 }
 
 impl HoldPose {
@@ -71,23 +78,35 @@ impl HoldPose {
             HoldPose::Last => "last",
             HoldPose::Nominal => "nominal",
             HoldPose::Steer => "steer",
+            HoldPose::Aim => "aim",
         }
     }
 
     /// The pose of a name files carry (None for a name that is not one).
     pub fn from_name(name: &str) -> Option<Self> {
-        [HoldPose::Last, HoldPose::Nominal, HoldPose::Steer]
-            .into_iter()
-            .find(|p| p.name() == name)
+        [
+            HoldPose::Last,
+            HoldPose::Nominal,
+            HoldPose::Steer,
+            HoldPose::Aim,
+        ]
+        .into_iter()
+        .find(|p| p.name() == name)
     }
 
     /// The targets the hold commands at its start for a robot (None: the last
     /// decision's stay in force, or the steering decides).
     pub fn targets(&self, robot: &Robot) -> Option<[f64; NUM_JOINTS]> {
         match self {
-            HoldPose::Last | HoldPose::Steer => None,
+            HoldPose::Last | HoldPose::Steer | HoldPose::Aim => None,
             HoldPose::Nominal => Some(robot.nominal_pose()),
         }
+    }
+
+    /// Whether the steering law decides in the hold ([`HoldPose::Steer`] and
+    /// [`HoldPose::Aim`]).
+    pub fn steers(&self) -> bool {
+        matches!(self, HoldPose::Steer | HoldPose::Aim)
     }
 }
 
@@ -119,10 +138,27 @@ pub fn decides_at(tick: usize, decimation: usize, hold_from: usize) -> bool {
     tick % decimation.max(1) == 0 && (tick == 0 || tick < hold_from)
 }
 
-/// Whether a steered landing hold ([`HoldPose::Steer`]) decides at control step `tick`:
+/// Whether a steered landing hold ([`HoldPose::steers`]) decides at control step `tick`:
 /// every `decimation` steps from `hold_from` on.
 pub fn steers_at(tick: usize, decimation: usize, hold_from: usize) -> bool {
     tick >= hold_from && tick % decimation.max(1) == 0
+}
+
+/// What a flight controller deciding at control step `tick` aims for, before an aimed
+/// hold ([`HoldPose::Aim`]) that starts at `hold_from` with `steering` as its law
+/// ([`Steering::aim`]); None (the goal) for any other hold, and from the hold's start
+/// on. Every stepping loop, astrodog's and another simulator's, aims by this.
+pub fn aim_at(
+    hold: &Hold,
+    steering: Option<&Steering>,
+    s: &Sensed,
+    tick: usize,
+    hold_from: usize,
+) -> Option<Goal> {
+    match steering {
+        Some(st) if hold.pose == HoldPose::Aim && tick < hold_from => Some(st.aim(s, hold.seconds)),
+        _ => None,
+    }
 }
 
 /// How many of the points (world frame) lie below the plane of the trunk at `trunk`
@@ -285,7 +321,7 @@ impl Stepper {
             hold.seconds,
         );
         self.hold_targets = hold.pose.targets(self.sim.model());
-        self.steering = (hold.pose == HoldPose::Steer && self.hold_from != usize::MAX)
+        self.steering = (hold.pose.steers() && self.hold_from != usize::MAX)
             .then(|| Steering::for_scenario(self.sim.model(), &self.scenario));
     }
 
@@ -376,8 +412,16 @@ impl Stepper {
                     .ground
                     .is_some()
                     .then(|| self.sim.momentum().com_velocity),
+                aim: None,
             };
-            self.sensed = Some((self.tick, s));
+            let aim = aim_at(
+                &self.hold,
+                self.steering.as_ref(),
+                &s,
+                self.tick,
+                self.hold_from,
+            );
+            self.sensed = Some((self.tick, Sensed { aim, ..s }));
         }
         &self.sensed.as_ref().expect("just set").1
     }
@@ -660,6 +704,57 @@ mod tests {
             Robot::a1().nominal_pose(),
             "then the nominal pose"
         );
+    }
+
+    #[test]
+    fn an_aimed_hold_gives_the_flight_an_aim_until_the_hold_starts() {
+        let sc = Scenario::from_toml(
+            "name = \"s\"\nduration_s = 0.5\ncontrol_hz = 240.0\n\
+             [initial]\nattitude_deg = [20.0, 0.0, 0.0]\nbody_rate_dps = [10.0, 0.0, 0.0]\n",
+            "test",
+        )
+        .unwrap();
+        let robot = Robot::a1();
+        let hold = |pose| Hold {
+            seconds: 0.25,
+            pose,
+        };
+        let mut aimed = Stepper::new(
+            sc.build_sim(&robot, None).unwrap(),
+            sc.clone(),
+            RewardConfig::default(),
+            4,
+        )
+        .holding(hold(HoldPose::Aim));
+        let mut steered = Stepper::new(
+            sc.build_sim(&robot, None).unwrap(),
+            sc.clone(),
+            RewardConfig::default(),
+            4,
+        )
+        .holding(hold(HoldPose::Steer));
+        let (mut before, mut after) = (0, 0);
+        for k in 0..120 {
+            assert_eq!(steered.sensed().aim, None, "a steered hold does not aim");
+            let s = aimed.sensed().clone();
+            if k < 60 {
+                // rolling at +10 deg/s, the aim is behind the goal (level) in roll
+                let aim = s.aim.expect("an aim before the hold");
+                let e = aim.target.inverse() * sc.goal().target;
+                assert!(e.scaled_axis().x > 0.0, "{:?}", e.scaled_axis());
+                before += 1;
+            } else {
+                assert_eq!(s.aim, None, "no aim in the hold");
+                after += 1;
+            }
+            let q = s.q;
+            aimed.decide(q);
+            aimed.advance().unwrap();
+            steered.decide(q);
+            steered.advance().unwrap();
+        }
+        assert_eq!((before, after), (60, 60));
+        assert!(HoldPose::Aim.steers() && HoldPose::from_name("aim") == Some(HoldPose::Aim));
     }
 
     #[test]

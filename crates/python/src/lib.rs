@@ -1012,6 +1012,8 @@ pub struct Flight {
     hold_targets: Option<[f64; NUM_JOINTS]>,
     /// The steered landing's law, for a policy whose hold steers.
     steering: Option<astrodog_env::landing::Steering>,
+    /// The policy's landing hold.
+    hold: astrodog_env::Hold,
 }
 
 fn quat(q: &[f64]) -> PyResult<nalgebra::UnitQuaternion<f64>> {
@@ -1054,6 +1056,7 @@ fn sensed_of(
         // the flight has no ground
         touching_ground: false,
         com_velocity: None,
+        aim: None,
     })
 }
 
@@ -1072,8 +1075,12 @@ impl Flight {
             decimation: c.decimation(),
             hold_from: astrodog_env::hold_start(sc.num_steps(), sc.control_hz, c.hold().seconds),
             hold_targets: c.hold().pose.targets(&robot),
-            steering: (c.hold().pose == astrodog_env::HoldPose::Steer)
+            steering: c
+                .hold()
+                .pose
+                .steers()
                 .then(|| astrodog_env::landing::Steering::for_scenario(&robot, &sc)),
+            hold: c.hold(),
             robot,
             scenario: sc,
         })
@@ -1208,10 +1215,18 @@ impl Flight {
         if !t.is_finite() {
             return Err(PyValueError::new_err("t must be finite"));
         }
-        let sensed = sensed_of(&self.scenario, t, &q, &qd, &quat_wxyz, &body_rate)?;
+        let mut sensed = sensed_of(&self.scenario, t, &q, &qd, &quat_wxyz, &body_rate)?;
         if previous_action.len() != NUM_JOINTS {
             return Err(PyValueError::new_err("previous_action has 12 values"));
         }
+        let tick = (t * self.scenario.control_hz).round() as usize;
+        sensed.aim = astrodog_env::aim_at(
+            &self.hold,
+            self.steering.as_ref(),
+            &sensed,
+            tick,
+            self.hold_from,
+        );
         let mut out = vec![0.0f32; self.spec.len()];
         self.spec
             .write(&sensed, &self.goal, &previous_action, &mut out);

@@ -52,24 +52,27 @@ impl Goal {
         }
     }
 
-    /// The attitude relative to the nearest attitude of the goal: `target^-1 q`, and
-    /// with a free yaw, less the turn about the target's up axis that brings it
-    /// closest (the twist of the swing-twist decomposition, so that what remains
-    /// turns about a horizontal axis: a pure tilt).
-    pub fn relative(&self, q: &UnitQuaternion<f64>) -> UnitQuaternion<f64> {
-        let rel = self.target.inverse() * q;
+    /// The goal's attitude nearest to `q`: the target, and with a free yaw, the target
+    /// turned about its up axis to `q`'s heading (the twist of the swing-twist
+    /// decomposition of `target^-1 q`, so that what remains turns about a horizontal
+    /// axis: a pure tilt).
+    pub fn nearest(&self, q: &UnitQuaternion<f64>) -> UnitQuaternion<f64> {
         if !self.free_yaw {
-            return rel;
+            return self.target;
         }
-        let r = rel.quaternion();
+        let r = *(self.target.inverse() * q).quaternion();
         let k = (r.w * r.w + r.k * r.k).sqrt();
         if k < 1e-12 {
             // upside down by a half turn about a horizontal axis: every heading is as far
-            return rel;
+            return self.target;
         }
-        let twist =
-            UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(r.w / k, 0.0, 0.0, r.k / k));
-        twist.inverse() * rel
+        self.target
+            * UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(r.w / k, 0.0, 0.0, r.k / k))
+    }
+
+    /// The attitude relative to the nearest attitude of the goal ([`Goal::nearest`]).
+    pub fn relative(&self, q: &UnitQuaternion<f64>) -> UnitQuaternion<f64> {
+        self.nearest(q).inverse() * q
     }
 
     /// Per-axis error (rad): the rotation vector of [`Goal::relative`], in the
