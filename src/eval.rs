@@ -15,6 +15,9 @@ use astrodog_env::{run_episode, Episode, EpisodeSummary, PerturbRanges, RewardCo
 use astrodog_sim::{Fidelity, Perturbation, Robot, Scenario, Sim};
 use astrodog_train::{build_controller, plot, ControllerSpec};
 
+/// The slowest first contact (m/s) whose rebound is reported as a fraction of it.
+const MIN_IMPACT_MPS: f64 = 1e-3;
+
 /// `astrodog eval`.
 #[derive(Args)]
 pub struct EvalArgs {
@@ -111,7 +114,8 @@ struct Aggregate {
     #[serde(skip_serializing_if = "Option::is_none")]
     landed_rate: Option<f64>,
     /// Over those that touched: the largest rebound speed as a fraction of the impact
-    /// speed, and the longest time from the first contact to rest (s; None if one never
+    /// speed (of those that touched at [`MIN_IMPACT_MPS`] or faster: a slower first
+    /// contact, a leg brushing the ground, has no meaningful fraction), and the longest time from the first contact to rest (s; None if one never
     /// came to rest).
     #[serde(skip_serializing_if = "Option::is_none")]
     worst_rebound_fraction: Option<f64>,
@@ -323,7 +327,8 @@ fn aggregate(episodes: &[(&Scenario, &EpisodeSummary)]) -> Aggregate {
         worst_rebound_fraction: (!touched.is_empty()).then(|| {
             touched
                 .iter()
-                .map(|t| t.max_rebound_speed_mps / t.impact_speed_mps.max(1e-9))
+                .filter(|t| t.impact_speed_mps >= MIN_IMPACT_MPS)
+                .map(|t| t.max_rebound_speed_mps / t.impact_speed_mps)
                 .fold(0.0, f64::max)
         }),
         worst_rest_after_s: (!touched.is_empty()).then(|| {
