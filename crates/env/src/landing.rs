@@ -10,7 +10,9 @@
 //! ([`centroidal_map`]), so joint motion changes the body rate by `A qd` with
 //! `A = -I_c^-1 H`, a 3x12 map: any small correction of the trunk's turn is a joint
 //! motion `A^+ w_c` (its least-squares inverse), and a motion in the null space of `A`
-//! changes the legs' pose without turning the trunk. The controller's model is the
+//! changes the legs' pose without turning the trunk. Before an aimed hold
+//! ([`Steering::aim`]) the flight is shown the attitude from which the hold's drift lands
+//! on the goal, the prediction run backwards. The controller's model is the
 //! nominal robot; it is told nothing of a scenario's perturbation, and senses what the
 //! stepper's sensors report.
 
@@ -121,8 +123,8 @@ impl Steering {
     /// aimed hold, [`crate::HoldPose::Aim`]): the one from which the tumble, the legs
     /// holding the landing pose, carries the trunk onto the goal in `lead_s` (the
     /// prediction of [`Steering::predict`] run backwards from the goal, at the heading
-    /// the drift from the present attitude ends in when the goal's heading is free). The momentum is the sensed state's,
-    /// through the nominal robot's centroidal map.
+    /// the drift from the present attitude ends in when the goal's heading is free).
+    /// The momentum is the sensed state's, through the nominal robot's centroidal map.
     pub fn aim(&self, s: &Sensed, lead_s: f64) -> Goal {
         let (ic, hm) = centroidal_map(&self.robot, &s.q);
         let qd = SVector::<f64, NUM_JOINTS>::from_column_slice(&s.qd);

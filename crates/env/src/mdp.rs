@@ -345,9 +345,11 @@ pub struct TaskConfig {
     #[serde(default)]
     pub hold_last_s: f64,
     /// What the landing hold holds: `"last"` (the default), the last decision's
-    /// targets, `"nominal"`, the nominal pose (legs under the body), or `"steer"`, the
+    /// targets, `"nominal"`, the nominal pose (legs under the body), `"steer"`, the
     /// steered landing ([`crate::landing::Steering`]: into the nominal pose while the
-    /// legs turn the trunk onto its landing attitude, still in the last second).
+    /// legs turn the trunk onto its landing attitude, still in the last second), or
+    /// `"aim"`, the steered landing with the policy shown, before it, the attitude from
+    /// which the hold's drift lands on the goal ([`crate::HoldPose::Aim`]).
     #[serde(default)]
     pub hold_pose: HoldPose,
 }
