@@ -115,8 +115,8 @@ struct Aggregate {
     landed_rate: Option<f64>,
     /// Over those that touched: the largest rebound speed as a fraction of the impact
     /// speed (of those that touched at [`MIN_IMPACT_MPS`] or faster: a slower first
-    /// contact, a leg brushing the ground, has no meaningful fraction), and the longest time from the first contact to rest (s; None if one never
-    /// came to rest).
+    /// contact, a leg brushing the ground, has no meaningful fraction), and the longest
+    /// time from the first contact to rest (s; None if one never came to rest).
     #[serde(skip_serializing_if = "Option::is_none")]
     worst_rebound_fraction: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]

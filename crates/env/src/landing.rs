@@ -119,6 +119,17 @@ impl Steering {
         UnitQuaternion::from_quaternion(x)
     }
 
+    /// The angular momentum (world frame) of a sensed state, `R (I_c w + H qd)` through
+    /// the nominal robot's centroidal map, with the map's `I_c` and `H` at its joints.
+    fn sensed_momentum(
+        &self,
+        s: &Sensed,
+    ) -> (Vector3<f64>, Matrix3<f64>, SMatrix<f64, 3, NUM_JOINTS>) {
+        let (ic, hm) = centroidal_map(&self.robot, &s.q);
+        let qd = SVector::<f64, NUM_JOINTS>::from_column_slice(&s.qd);
+        (s.attitude * (ic * s.body_rate + hm * qd), ic, hm)
+    }
+
     /// The attitude the flight should reach before a hold of `lead_s` seconds (the
     /// aimed hold, [`crate::HoldPose::Aim`]): the one from which the tumble, the legs
     /// holding the landing pose, carries the trunk onto the goal in `lead_s` (the
@@ -126,9 +137,7 @@ impl Steering {
     /// the drift from the present attitude ends in when the goal's heading is free).
     /// The momentum is the sensed state's, through the nominal robot's centroidal map.
     pub fn aim(&self, s: &Sensed, lead_s: f64) -> Goal {
-        let (ic, hm) = centroidal_map(&self.robot, &s.q);
-        let qd = SVector::<f64, NUM_JOINTS>::from_column_slice(&s.qd);
-        let l = s.attitude * (ic * s.body_rate + hm * qd);
+        let (l, _, _) = self.sensed_momentum(s);
         // the goal at the heading the drift brings
         let landing = self.goal.nearest(&self.predict(s.attitude, &l, lead_s));
         Goal {
@@ -143,9 +152,7 @@ impl Steering {
         if s.time_left <= STILL_S + 1e-9 && self.reference.is_some() {
             return self.last;
         }
-        let (ic, hm) = centroidal_map(&self.robot, &s.q);
-        let qd = SVector::<f64, NUM_JOINTS>::from_column_slice(&s.qd);
-        let l_meas = s.attitude * (ic * s.body_rate + hm * qd);
+        let (l_meas, ic, hm) = self.sensed_momentum(s);
         let a = dt / (MOMENTUM_TAU_S + dt);
         let l = match self.momentum {
             Some(l) => l + (l_meas - l) * a,

@@ -4,9 +4,9 @@
 //! A control step ([`Sim::step`]) runs rapier's step `physics_steps` times, each
 //! followed by astrodog's corrections in one place (`after_physics_step`): the ground's
 //! restitution ([`ground_contact`]), the joints' limits ([`limits`]), the self-contacts
-//! ([`self_contact`]), the speed limit, then the
-//! momentum free flight must keep ([`momentum`]: the projection of the root's velocity
-//! and the second-order root pose), except while the ground ([`ground_contact`]) pushes.
+//! ([`self_contact`]), the speed limit, then the momentum free flight must keep
+//! ([`momentum`]: the projection of the root's velocity and the second-order root pose),
+//! except while the ground ([`ground_contact`]) pushes.
 //! [`loader`] turns the robot into the multibody and its colliders.
 
 use std::collections::HashMap;
