@@ -19,7 +19,7 @@
 use astrodog_sim::{attitude::Goal, reference::centroidal_map, Robot, Scenario, NUM_JOINTS};
 use nalgebra::{Matrix3, SMatrix, SVector, UnitQuaternion, Vector3};
 
-use crate::stepper::Sensed;
+use crate::stepper::{Aim, Sensed};
 use crate::touchdown::landing_pose;
 
 /// Seconds at the end of a steered landing in which the targets hold still (the
@@ -143,6 +143,20 @@ impl Steering {
         Goal {
             target: self.predict(landing, &l, -lead_s),
             free_yaw: self.goal.free_yaw,
+        }
+    }
+
+    /// The aim of a drifting aimed hold ([`crate::HoldPose::Drift`]): the attitude on the
+    /// torque-free drift (legs in the landing pose) that ends on the goal at the
+    /// landing, `s.time_left` on ([`Steering::aim`] with the whole time left as its
+    /// lead), and the rate at which the trunk turns now with its legs still,
+    /// `I_c(q)^-1 R^T L` of the sensed momentum `L` through the nominal robot's map.
+    pub fn drift_aim(&self, s: &Sensed) -> Aim {
+        let (l, ic, _) = self.sensed_momentum(s);
+        let rate = ic.try_inverse().unwrap_or_else(Matrix3::identity) * (s.attitude.inverse() * l);
+        Aim {
+            goal: self.aim(s, s.time_left),
+            rate,
         }
     }
 
@@ -342,6 +356,58 @@ mod tests {
             assert!(
                 off < 0.5,
                 "aim {off:.3} deg off the start (free yaw {free_yaw})"
+            );
+        }
+    }
+
+    #[test]
+    fn a_still_tumble_rides_its_drifting_aim_and_sees_no_rate() {
+        // legs still, the tumble carries the trunk onto `end` at the landing, 3 s on:
+        // aimed along the drift at `end`, the trunk is on its aim all the way, and its
+        // rate is the aim's own
+        let robot = Robot::a1();
+        let sc = scenario(
+            "[initial]\nattitude_deg = [30.0, -20.0, 10.0]\nbody_rate_dps = [8.0, 5.0, -6.0]\n",
+        );
+        let mut sim = sc.build_sim(&robot, None).unwrap();
+        let still = robot.nominal_pose();
+        let steps = (3.0 * 240.0) as usize;
+        let mut path = Vec::with_capacity(steps);
+        for k in 0..steps {
+            path.push(Sensed {
+                t: k as f64 / 240.0,
+                time_left: 3.0 - k as f64 / 240.0,
+                q: sim.joint_positions(),
+                qd: sim.joint_velocities(),
+                attitude: sim.attitude(),
+                body_rate: sim.body_rate(),
+                touching_ground: false,
+                com_velocity: None,
+                aim: None,
+            });
+            sim.step(&still).unwrap();
+        }
+        let end = sim.attitude();
+        assert!((path[0].attitude.inverse() * end).angle().to_degrees() > 20.0);
+        let goal = Goal {
+            target: end,
+            free_yaw: false,
+        };
+        let st = Steering::new(&robot, goal, 1.0, 0.1, still);
+        for s in path.iter().step_by(60) {
+            let aim = st.drift_aim(s);
+            let off = aim.goal.error(&s.attitude).norm().to_degrees();
+            assert!(
+                off < 0.5,
+                "at {:.2} s the aim is {off:.3} deg off the trunk",
+                s.t
+            );
+            let seen = (s.body_rate - aim.rate).norm().to_degrees();
+            assert!(
+                s.body_rate.norm().to_degrees() > 5.0 && seen < 0.05,
+                "at {:.2} s the trunk turns at {:.2} deg/s, {seen:.4} deg/s relative to its aim",
+                s.t,
+                s.body_rate.norm().to_degrees()
             );
         }
     }

@@ -168,9 +168,12 @@ impl ObservationSpec {
     /// Writes the observation of a sensed state into `out` (`previous` is the previous
     /// normalised action, read only when the spec observes it). Attitudes are relative
     /// to the goal, or to the sensed aim where an aimed hold gives one
-    /// ([`Sensed::aim`]).
+    /// ([`Sensed::aim`]), and the body rate then less the aim's own rate.
     pub fn write(&self, sensed: &Sensed, goal: &Goal, previous: &[f32], out: &mut [f32]) {
-        let goal = sensed.aim.as_ref().unwrap_or(goal);
+        let (goal, body_rate) = match &sensed.aim {
+            Some(aim) => (&aim.goal, sensed.body_rate - aim.rate),
+            None => (goal, sensed.body_rate),
+        };
         observe(
             &sensed.q,
             &sensed.qd,
@@ -182,7 +185,7 @@ impl ObservationSpec {
         let mut k = 2 * NUM_JOINTS + self.attitude.len();
         if self.body_rate {
             for i in 0..3 {
-                out[k + i] = sensed.body_rate[i] as f32;
+                out[k + i] = body_rate[i] as f32;
             }
             k += 3;
         }
@@ -197,7 +200,7 @@ impl ObservationSpec {
             k += 1;
         }
         if self.landing_attitude {
-            let drift = UnitQuaternion::from_scaled_axis(sensed.body_rate * sensed.time_left);
+            let drift = UnitQuaternion::from_scaled_axis(body_rate * sensed.time_left);
             let rel = goal.relative(&(sensed.attitude * drift));
             encode_attitude(&rel, self.attitude, &mut out[k..]);
         }
@@ -349,7 +352,10 @@ pub struct TaskConfig {
     /// steered landing ([`crate::landing::Steering`]: into the nominal pose while the
     /// legs turn the trunk onto its landing attitude, still in the last second), or
     /// `"aim"`, the steered landing with the policy shown, before it, the attitude from
-    /// which the hold's drift lands on the goal ([`crate::HoldPose::Aim`]).
+    /// which the hold's drift lands on the goal ([`crate::HoldPose::Aim`]), or
+    /// `"drift"`, aimed along the whole flight's drift onto the goal, the policy shown
+    /// its body rate less the drift's and paid for its attitude against the same aim
+    /// ([`crate::HoldPose::Drift`]).
     #[serde(default)]
     pub hold_pose: HoldPose,
 }

@@ -163,6 +163,8 @@ pub fn attitude_error(frame: &Frame, goal: &Goal) -> Vector3<f64> {
 pub struct RewardState {
     cfg: RewardConfig,
     goal: Goal,
+    /// What the attitude terms measure against instead of the goal (a drifting aim).
+    aim: Option<Goal>,
     last_sign: [f64; NUM_JOINTS],
     last_error: Option<f64>,
 }
@@ -173,6 +175,7 @@ impl RewardState {
         Self {
             cfg,
             goal,
+            aim: None,
             last_sign: [0.0; NUM_JOINTS],
             last_error: None,
         }
@@ -181,7 +184,19 @@ impl RewardState {
     /// Notes the episode's first attitude, from which the first step's progress counts
     /// (without it the first step's progress term is 0).
     pub fn start_from(&mut self, attitude: &UnitQuaternion<f64>) {
-        self.last_error = Some(self.goal.error(attitude).norm());
+        self.last_error = Some(self.reference().error(attitude).norm());
+    }
+
+    /// From the next step on, the attitude terms (and the progress) measure against
+    /// `aim` instead of the goal; None: the goal again. A drifting aimed hold
+    /// ([`crate::HoldPose::Drift`]) sets its moving aim so every step.
+    pub fn aim(&mut self, aim: Option<Goal>) {
+        self.aim = aim;
+    }
+
+    /// What the attitude terms measure against now: the aim, else the goal.
+    fn reference(&self) -> &Goal {
+        self.aim.as_ref().unwrap_or(&self.goal)
     }
 
     /// The goal.
@@ -197,7 +212,7 @@ impl RewardState {
     /// The attitude terms of a state that no step earned (an episode's first frame),
     /// with nothing remembered.
     pub fn peek(&self, attitude: &UnitQuaternion<f64>) -> RewardTerms {
-        let a = self.attitude_terms(&self.goal.error(attitude));
+        let a = self.attitude_terms(&self.reference().error(attitude));
         RewardTerms {
             attitude: a,
             total: a.iter().sum(),
@@ -226,7 +241,7 @@ impl RewardState {
             feet_under,
             action_change,
         } = *input;
-        let e = self.goal.error(attitude);
+        let e = self.reference().error(attitude);
         let attitude_terms = self.attitude_terms(&e);
         let self_collision = if any_contact {
             self.cfg.self_collision

@@ -45,9 +45,21 @@ pub struct Sensed {
     /// it, in a scenario with a ground (the simulator's own; None in free flight, where
     /// no controller needs it).
     pub com_velocity: Option<Vector3<f64>>,
-    /// The goal the flight controller aims for before an aimed landing hold
-    /// ([`HoldPose::Aim`], [`crate::landing::Steering::aim`]); None: the scenario's goal.
-    pub aim: Option<Goal>,
+    /// What the flight controller aims for before an aimed landing hold
+    /// ([`HoldPose::Aim`], [`HoldPose::Drift`]); None: the scenario's goal.
+    pub aim: Option<Aim>,
+}
+
+/// What a flight controller is shown before an aimed landing hold: the attitude it aims
+/// for now, and the body rate (trunk axes) at which that aim turns under the trunk, so
+/// that the controller sees its attitude and its rate relative to the aim.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Aim {
+    /// The attitude aimed for (and whether its heading is free).
+    pub goal: Goal,
+    /// The aim's own rate (rad/s, trunk axes): zero for a fixed aim; for a drifting aim
+    /// the rate the trunk turns at with its legs still.
+    pub rate: Vector3<f64>,
 }
 
 /// What the drive holds in the landing hold.
@@ -69,6 +81,16 @@ pub enum HoldPose {
     /// flight controller aims not at the goal but at the attitude from which the hold's
     /// drift carries the trunk onto it ([`crate::landing::Steering::aim`]).
     Aim,
+    /// The steered landing, aimed along the drift: as [`HoldPose::Steer`], and before
+    /// the hold the flight controller is shown, as its aim, the attitude on the
+    /// torque-free drift that ends on the goal at the landing
+    /// ([`crate::landing::Steering::drift_aim`]), and its body rate less the drift's:
+    /// a trunk riding the drift with still legs sees no error and no rate. The reward's
+    /// attitude terms measure against the same drifting aim (of the true state) all
+    /// flight long, ending on the goal at the landing, so that a policy trained with it
+    /// is paid for riding the drift onto the goal, not for holding an attitude against
+    /// the tumble.
+    Drift,
 }
 
 impl HoldPose {
@@ -79,6 +101,7 @@ impl HoldPose {
             HoldPose::Nominal => "nominal",
             HoldPose::Steer => "steer",
             HoldPose::Aim => "aim",
+            HoldPose::Drift => "drift",
         }
     }
 
@@ -89,6 +112,7 @@ impl HoldPose {
             HoldPose::Nominal,
             HoldPose::Steer,
             HoldPose::Aim,
+            HoldPose::Drift,
         ]
         .into_iter()
         .find(|p| p.name() == name)
@@ -98,15 +122,15 @@ impl HoldPose {
     /// decision's stay in force, or the steering decides).
     pub fn targets(&self, robot: &Robot) -> Option<[f64; NUM_JOINTS]> {
         match self {
-            HoldPose::Last | HoldPose::Steer | HoldPose::Aim => None,
+            HoldPose::Last | HoldPose::Steer | HoldPose::Aim | HoldPose::Drift => None,
             HoldPose::Nominal => Some(robot.nominal_pose()),
         }
     }
 
-    /// Whether the steering law decides in the hold ([`HoldPose::Steer`] and
-    /// [`HoldPose::Aim`]).
+    /// Whether the steering law decides in the hold ([`HoldPose::Steer`],
+    /// [`HoldPose::Aim`] and [`HoldPose::Drift`]).
     pub fn steers(&self) -> bool {
-        matches!(self, HoldPose::Steer | HoldPose::Aim)
+        matches!(self, HoldPose::Steer | HoldPose::Aim | HoldPose::Drift)
     }
 }
 
@@ -145,18 +169,26 @@ pub fn steers_at(tick: usize, decimation: usize, hold_from: usize) -> bool {
 }
 
 /// What a flight controller deciding at control step `tick` aims for, before an aimed
-/// hold ([`HoldPose::Aim`]) that starts at `hold_from` with `steering` as its law
-/// ([`Steering::aim`]); None (the goal) for any other hold, and from the hold's start
-/// on. Every stepping loop, astrodog's and another simulator's, aims by this.
+/// hold ([`HoldPose::Aim`]: [`Steering::aim`]; [`HoldPose::Drift`]:
+/// [`Steering::drift_aim`]) that starts at `hold_from` with `steering` as its law; None
+/// (the goal) for any other hold, and from the hold's start on. Every stepping loop,
+/// astrodog's and another simulator's, aims by this.
 pub fn aim_at(
     hold: &Hold,
     steering: Option<&Steering>,
     s: &Sensed,
     tick: usize,
     hold_from: usize,
-) -> Option<Goal> {
+) -> Option<Aim> {
     match steering {
-        Some(st) if hold.pose == HoldPose::Aim && tick < hold_from => Some(st.aim(s, hold.seconds)),
+        Some(st) if tick < hold_from => match hold.pose {
+            HoldPose::Aim => Some(Aim {
+                goal: st.aim(s, hold.seconds),
+                rate: Vector3::zeros(),
+            }),
+            HoldPose::Drift => Some(st.drift_aim(s)),
+            _ => None,
+        },
         _ => None,
     }
 }
@@ -323,6 +355,30 @@ impl Stepper {
         self.hold_targets = hold.pose.targets(self.sim.model());
         self.steering = (hold.pose.steers() && self.hold_from != usize::MAX)
             .then(|| Steering::for_scenario(self.sim.model(), &self.scenario));
+        if hold.pose == HoldPose::Drift {
+            // the progress term counts from the first drifting aim
+            self.reward.aim(self.drifting_aim());
+            self.reward.start_from(&self.sim.attitude());
+        }
+    }
+
+    /// The drifting aim of the true state ([`Steering::drift_aim`] without the sensors'
+    /// noise and bias), that a [`HoldPose::Drift`] reward measures against; None
+    /// without a steered hold, or once the flight is over.
+    fn drifting_aim(&self) -> Option<Goal> {
+        let st = self.steering.as_ref().filter(|_| self.flying())?;
+        let truth = Sensed {
+            t: self.sim.time(),
+            time_left: self.time_left(),
+            q: self.sim.joint_positions(),
+            qd: self.sim.joint_velocities(),
+            attitude: self.sim.attitude(),
+            body_rate: self.sim.body_rate(),
+            touching_ground: false,
+            com_velocity: None,
+            aim: None,
+        };
+        Some(st.drift_aim(&truth).goal)
     }
 
     /// The simulator.
@@ -520,6 +576,10 @@ impl Stepper {
         };
         self.sim.step(&self.applied)?;
         self.tick += 1;
+        if self.hold.pose == HoldPose::Drift {
+            let aim = self.drifting_aim();
+            self.reward.aim(aim);
+        }
         let feet_under = if self.reward_needs_feet() {
             self.feet_under()
         } else {
@@ -739,7 +799,7 @@ mod tests {
             let s = aimed.sensed().clone();
             if k < 60 {
                 // rolling at +10 deg/s, the aim is behind the goal (level) in roll
-                let aim = s.aim.expect("an aim before the hold");
+                let aim = s.aim.expect("an aim before the hold").goal;
                 let e = aim.target.inverse() * sc.goal().target;
                 assert!(e.scaled_axis().x > 0.0, "{:?}", e.scaled_axis());
                 before += 1;
@@ -755,6 +815,54 @@ mod tests {
         }
         assert_eq!((before, after), (60, 60));
         assert!(HoldPose::Aim.steers() && HoldPose::from_name("aim") == Some(HoldPose::Aim));
+    }
+
+    #[test]
+    fn a_drifting_hold_shows_the_flight_its_rate_less_the_drift_and_pays_for_riding_it() {
+        // rolling at 10 deg/s with the legs held still, the drifting aim turns with the
+        // trunk: the flight sees (almost) no rate, a still error to its aim, and the
+        // reward's attitude terms stay where they began, while those toward the fixed
+        // goal of a steered hold change as the trunk rolls past it
+        let sc = Scenario::from_toml(
+            "name = \"s\"\nduration_s = 2.0\ncontrol_hz = 240.0\n\
+             [initial]\nattitude_deg = [-10.0, 0.0, 0.0]\nbody_rate_dps = [10.0, 0.0, 0.0]\n",
+            "test",
+        )
+        .unwrap();
+        let robot = Robot::a1();
+        let stepper = |pose| {
+            Stepper::new(
+                sc.build_sim(&robot, None).unwrap(),
+                sc.clone(),
+                RewardConfig::default(),
+                4,
+            )
+            .holding(Hold { seconds: 0.5, pose })
+        };
+        let (mut drifting, mut steered) = (stepper(HoldPose::Drift), stepper(HoldPose::Steer));
+        let still = robot.nominal_pose();
+        let (mut drift_terms, mut goal_terms) = (Vec::new(), Vec::new());
+        for k in 0..360 {
+            let s = drifting.sensed().clone();
+            let aim = s.aim.clone().expect("an aim before the hold");
+            let seen = (s.body_rate - aim.rate).norm().to_degrees();
+            assert!(seen < 0.5, "step {k}: {seen:.3} deg/s relative to the aim");
+            drifting.decide(still);
+            steered.decide(still);
+            drift_terms.push(drifting.advance().unwrap().attitude.iter().sum::<f64>());
+            goal_terms.push(steered.advance().unwrap().attitude.iter().sum::<f64>());
+        }
+        let spread = |v: &[f64]| {
+            v.iter().cloned().fold(f64::MIN, f64::max) - v.iter().cloned().fold(f64::MAX, f64::min)
+        };
+        assert!(
+            spread(&drift_terms) < 0.1 * spread(&goal_terms),
+            "attitude terms vary by {:.4} riding the drift, {:.4} toward the goal",
+            spread(&drift_terms),
+            spread(&goal_terms)
+        );
+        assert_eq!(HoldPose::from_name("drift"), Some(HoldPose::Drift));
+        assert!(HoldPose::Drift.steers());
     }
 
     #[test]
