@@ -314,20 +314,23 @@ mod tests {
         );
     }
 
-    #[test]
-    fn the_aim_of_a_still_tumble_is_where_it_started() {
-        // legs still in the nominal pose (the free flight's landing pose), a tumble
-        // carries the trunk from `start` to `end` in 3 s: aimed at `end` 3 s ahead, the
-        // flight must be at `start` now
+    /// A tumbling flight of the A1, its legs to be held still in the nominal pose (the
+    /// free flight's landing pose).
+    fn still_tumble() -> (Robot, Sim, [f64; NUM_JOINTS]) {
         let robot = Robot::a1();
         let sc = scenario(
             "[initial]\nattitude_deg = [30.0, -20.0, 10.0]\nbody_rate_dps = [8.0, 5.0, -6.0]\n",
         );
-        let mut sim = sc.build_sim(&robot, None).unwrap();
+        let sim = sc.build_sim(&robot, None).unwrap();
         let still = robot.nominal_pose();
-        let sensed = Sensed {
-            t: 0.0,
-            time_left: 3.0,
+        (robot, sim, still)
+    }
+
+    /// What exact sensors report of a simulator, `time_left` before the landing.
+    fn sensed_exactly(sim: &Sim, time_left: f64) -> Sensed {
+        Sensed {
+            t: sim.time(),
+            time_left,
             q: sim.joint_positions(),
             qd: sim.joint_velocities(),
             attitude: sim.attitude(),
@@ -335,7 +338,15 @@ mod tests {
             touching_ground: false,
             com_velocity: None,
             aim: None,
-        };
+        }
+    }
+
+    #[test]
+    fn the_aim_of_a_still_tumble_is_where_it_started() {
+        // legs still, a tumble carries the trunk from `start` to `end` in 3 s: aimed at
+        // `end` 3 s ahead, the flight must be at `start` now
+        let (robot, mut sim, still) = still_tumble();
+        let sensed = sensed_exactly(&sim, 3.0);
         let start = sim.attitude();
         for _ in 0..(3.0 * 240.0) as usize {
             sim.step(&still).unwrap();
@@ -365,26 +376,11 @@ mod tests {
         // legs still, the tumble carries the trunk onto `end` at the landing, 3 s on:
         // aimed along the drift at `end`, the trunk is on its aim all the way, and its
         // rate is the aim's own
-        let robot = Robot::a1();
-        let sc = scenario(
-            "[initial]\nattitude_deg = [30.0, -20.0, 10.0]\nbody_rate_dps = [8.0, 5.0, -6.0]\n",
-        );
-        let mut sim = sc.build_sim(&robot, None).unwrap();
-        let still = robot.nominal_pose();
+        let (robot, mut sim, still) = still_tumble();
         let steps = (3.0 * 240.0) as usize;
         let mut path = Vec::with_capacity(steps);
         for k in 0..steps {
-            path.push(Sensed {
-                t: k as f64 / 240.0,
-                time_left: 3.0 - k as f64 / 240.0,
-                q: sim.joint_positions(),
-                qd: sim.joint_velocities(),
-                attitude: sim.attitude(),
-                body_rate: sim.body_rate(),
-                touching_ground: false,
-                com_velocity: None,
-                aim: None,
-            });
+            path.push(sensed_exactly(&sim, 3.0 - k as f64 / 240.0));
             sim.step(&still).unwrap();
         }
         let end = sim.attitude();
