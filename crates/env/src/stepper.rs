@@ -362,8 +362,8 @@ impl Stepper {
         }
     }
 
-    /// The drifting aim of the true state ([`Steering::drift_aim`] without the sensors'
-    /// noise and bias), that a [`HoldPose::Drift`] reward measures against; None
+    /// The drifting aim of the true state ([`Steering::drift_aim`]'s attitude, without
+    /// the sensors' noise and bias), that a [`HoldPose::Drift`] reward measures against; None
     /// without a steered hold, or once the flight is over.
     fn drifting_aim(&self) -> Option<Goal> {
         let st = self.steering.as_ref().filter(|_| self.flying())?;
@@ -378,7 +378,7 @@ impl Stepper {
             com_velocity: None,
             aim: None,
         };
-        Some(st.drift_aim(&truth).goal)
+        Some(st.aim(&truth, truth.time_left))
     }
 
     /// The simulator.
