@@ -456,7 +456,7 @@ pub fn eval_cmd(args: EvalArgs, robot: Robot) -> Result<()> {
     for e in &report.episodes {
         let s = &e.summary;
         println!(
-            "{:<28} final roll {:>7} pitch {:>7} yaw {:>7} deg  work {:>6.0} J  end {:>4.2} rad/s  {}{}{}",
+            "{:<28} final roll {:>7} pitch {:>7} yaw {:>7} deg  work {:>6.0} J  end {:>4.2} rad/s  {}{}{}{}",
             e.scenario,
             num(s.final_error_deg[0], 2),
             num(s.final_error_deg[1], 2),
@@ -473,6 +473,8 @@ pub fn eval_cmd(args: EvalArgs, robot: Robot) -> Result<()> {
             } else {
                 ""
             },
+            s.hold_start_s
+                .map_or(String::new(), |t| format!(", hold from {t:.2} s")),
             match &s.touchdown {
                 Some(t) if t.landed => ", landed".to_string(),
                 Some(t) => format!(

@@ -102,8 +102,17 @@ class Flight:
         """Start, target, tolerance, rates, gravity, the drive (kp, kd, effort_nm) and the URDF's limits."""
     @property
     def decimation(self) -> int: ...
-    def decides(self, step: int) -> bool:
-        """Whether the policy decides at control step `step` (every decimation steps, none in its landing hold)."""
+    def decides(
+        self,
+        step: int,
+        q: Optional[list[float]] = None,
+        qd: Optional[list[float]] = None,
+        quat_wxyz: Optional[list[float]] = None,
+        body_rate: Optional[list[float]] = None,
+    ) -> bool:
+        """Whether the policy decides at control step `step` (every decimation steps, none in its landing hold).
+
+        A policy whose hold hands over early (hold_handover_deg) needs the state: at a decision the hold may start instead."""
     def hold_targets(
         self,
         step: int,

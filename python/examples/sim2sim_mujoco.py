@@ -156,7 +156,13 @@ def fly(flight: astrodog.Flight, session: ort.InferenceSession, urdf: Path, inte
 
     err = frame(0.0)
     for step in range(sc["steps"]):
-        if flight.decides(step):
+        if flight.decides(
+            step,
+            data.qpos[qadr].tolist(),
+            data.qvel[vadr].tolist(),
+            data.qpos[3:7].tolist(),
+            data.qvel[3:6].tolist(),
+        ):
             obs = flight.observe(
                 data.qpos[qadr].tolist(),
                 data.qvel[vadr].tolist(),

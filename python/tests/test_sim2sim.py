@@ -76,12 +76,12 @@ def test_the_speed_limit_cut_keeps_the_robots_momentum():
     assert np.allclose(momentum(), before, atol=1e-9)
 
 
-def with_hold(src, dst, seconds, pose):
+def with_hold(src, dst, seconds, pose, **extra):
     """A copy of a policy file whose metadata asks for another landing hold."""
     raw = src.read_bytes()
     n = int.from_bytes(raw[:8], "little")
     header = json.loads(raw[8 : 8 + n])
-    header["__metadata__"].update({"hold_last_s": str(seconds), "hold_pose": pose})
+    header["__metadata__"].update({"hold_last_s": str(seconds), "hold_pose": pose, **extra})
     # the tensors' offsets count from the header's end: keep them by padding to 8
     text = json.dumps(header).encode()
     text += b" " * (-len(text) % 8)
@@ -123,3 +123,23 @@ def test_a_steered_landing_hold_decides_from_the_state_every_decimation_steps(tm
     assert doc["summary"]["success"] is True
     last = [f["qd"] for f in doc["frames"][-int(sc["control_hz"] * 0.9) :]]
     assert np.sqrt(np.mean(np.square(last))) < 0.5, "the legs are still in the last second"
+
+
+def test_an_early_handover_starts_the_hold_at_a_decision_from_which_the_trunk_lands_on_the_goal(tmp_path):
+    policy = with_hold(
+        ROOT / "policies/pitch.safetensors", tmp_path / "drift.safetensors", 2.0, "drift", hold_handover_deg="5"
+    )
+    flight = astrodog.Flight(ROOT / "tests/scenarios/pitch.toml", policy)
+    sc, dec = flight.scenario, flight.decimation
+    with pytest.raises(ValueError, match="hands over early: decides needs"):
+        flight.decides(dec)
+    q, still = sc["initial_joints"], [0.0] * 12
+    pitched = sc["initial_quat_wxyz"]
+    level = [1.0, 0.0, 0.0, 0.0]
+    # the first decision never hands over; far from the goal, none does
+    assert flight.decides(0) and flight.decides(dec, q, still, pitched, [0.0, 0.0, 0.0])
+    assert flight.hold_targets(dec, q, still, pitched, [0.0, 0.0, 0.0]) is None
+    # level and still, legs in the pose the hold moves them to: the hold starts here
+    assert not flight.decides(2 * dec, q, still, level, [0.0, 0.0, 0.0])
+    assert flight.hold_targets(2 * dec, q, still, level, [0.0, 0.0, 0.0]) is not None
+    assert not flight.decides(3 * dec, q, still, level, [0.0, 0.0, 0.0])

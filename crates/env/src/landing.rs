@@ -41,6 +41,9 @@ const EXCURSION_RAD: f64 = 0.4;
 /// Runge-Kutta steps of the landing prediction.
 const PREDICT_STEPS: usize = 8;
 
+/// Steps of the landing error's integration over the move into the landing pose.
+const MOVE_STEPS: usize = 8;
+
 /// The steering law's state over one episode.
 #[derive(Clone, Debug)]
 pub struct Steering {
@@ -58,6 +61,9 @@ pub struct Steering {
     last: [f64; NUM_JOINTS],
     /// Whether the legs have reached the landing pose.
     settled: bool,
+    /// The sum of the momentum estimates (world frame) at the flight's decisions before
+    /// the hold, and their number ([`Steering::hands_over`]).
+    flight_momentum: (Vector3<f64>, usize),
 }
 
 impl Steering {
@@ -75,6 +81,7 @@ impl Steering {
             reference: None,
             last: pose,
             settled: false,
+            flight_momentum: (Vector3::zeros(), 0),
         }
     }
 
@@ -158,6 +165,57 @@ impl Steering {
             goal: self.aim(s, s.time_left),
             rate,
         }
+    }
+
+    /// Whether an early handover ([`crate::Hold::handover_deg`]) takes the flight now,
+    /// asked at each of the flight's decisions before the hold: whether the trunk would
+    /// land within `within_deg` of the goal were the legs to move into the landing pose
+    /// now ([`Steering::landing_error`]). The momentum it predicts with is the mean of
+    /// the estimates at every decision so far, since each is off by the model's error
+    /// times the legs' own momentum, which the mean over their cycles cancels.
+    pub fn hands_over(&mut self, s: &Sensed, within_deg: f64) -> bool {
+        let l = self.sensed_momentum(s).0;
+        let (sum, n) = &mut self.flight_momentum;
+        *sum += l;
+        *n += 1;
+        let mean = *sum / *n as f64;
+        self.landing_error(s, &mean).to_degrees() <= within_deg
+    }
+
+    /// How far (rad) from the goal the trunk lands if the legs move into the landing
+    /// pose now, as the hold moves them (a straight line in joint space at
+    /// [`MAX_JOINT_SPEED`]), and stay there: the trunk turned by the move (the centroidal
+    /// map along the path, `MOVE_STEPS` steps) and drifting with the sensed momentum for
+    /// the rest of the time left ([`Steering::predict`]).
+    pub fn landing_error(&self, s: &Sensed, l: &Vector3<f64>) -> f64 {
+        self.goal.error(&self.landing_after_move(s, l)).norm()
+    }
+
+    /// The angular momentum (world frame) of a sensed state, through the nominal
+    /// robot's centroidal map.
+    pub fn momentum(&self, s: &Sensed) -> Vector3<f64> {
+        self.sensed_momentum(s).0
+    }
+
+    /// The landing attitude of [`Steering::landing_error`].
+    pub fn landing_after_move(&self, s: &Sensed, l: &Vector3<f64>) -> UnitQuaternion<f64> {
+        let l = *l;
+        let dq = SVector::<f64, NUM_JOINTS>::from_fn(|k, _| self.pose[k] - s.q[k]);
+        let move_s = (dq.amax() / MAX_JOINT_SPEED).min(s.time_left);
+        let mut r = s.attitude;
+        if move_s > 0.0 {
+            let h = move_s / MOVE_STEPS as f64;
+            let qd = dq / move_s;
+            for i in 0..MOVE_STEPS {
+                let q: [f64; NUM_JOINTS] =
+                    std::array::from_fn(|k| s.q[k] + dq[k] * (i as f64 + 0.5) / MOVE_STEPS as f64);
+                let (ic, hm) = centroidal_map(&self.robot, &q);
+                let inv = ic.try_inverse().unwrap_or_else(Matrix3::identity);
+                let w = inv * (r.inverse() * l - hm * qd);
+                r *= UnitQuaternion::from_scaled_axis(w * h);
+            }
+        }
+        self.predict(r, &l, s.time_left - move_s)
     }
 
     /// The targets for a sensed state, the decision lasting `dt` seconds. In the last
@@ -342,6 +400,53 @@ mod tests {
     }
 
     #[test]
+    fn the_landing_error_predicts_the_turn_of_the_move_into_the_landing_pose() {
+        // legs held still away from the landing pose, no tumble: only the move turns
+        // the trunk, which the prediction integrates along the path
+        let robot = Robot::a1();
+        let sc = scenario("[initial]\nattitude_deg = [10.0, -20.0, 30.0]\n");
+        let mut sim = sc.build_sim(&robot, None).unwrap();
+        let mut away = robot.nominal_pose();
+        for (k, t) in away.iter_mut().enumerate() {
+            *t += if k % 2 == 0 { 0.5 } else { -0.4 };
+        }
+        for _ in 0..240 {
+            sim.step(&away).unwrap();
+        }
+        let start = sensed_exactly(&sim, 3.0);
+        let goal = Goal {
+            target: start.attitude,
+            free_yaw: false,
+        };
+        let mut st = Steering::new(&robot, goal, 10.0, 1.0, robot.nominal_pose());
+        let l = st.momentum(&start);
+        let predicted = st.landing_after_move(&start, &l);
+        let mut k = 0;
+        while !st.settled {
+            let s = sensed_exactly(&sim, 3.0 - k as f64 / 240.0);
+            let t = st.targets(&s, 8.0 / 240.0);
+            for _ in 0..8 {
+                sim.step(&t).unwrap();
+                k += 1;
+            }
+        }
+        // the joints come to rest in the pose
+        for _ in 0..120 {
+            sim.step(&robot.nominal_pose()).unwrap();
+        }
+        let turned = (start.attitude.inverse() * sim.attitude())
+            .angle()
+            .to_degrees();
+        let off = (predicted.inverse() * sim.attitude()).angle().to_degrees();
+        assert!(turned > 3.0, "the move turns the trunk ({turned:.2} deg)");
+        assert!(
+            off < 0.1 * turned,
+            "prediction {off:.2} deg off a turn of {turned:.2} deg"
+        );
+        assert!((st.landing_error(&start, &l) - goal.error(&predicted).norm()).abs() < 1e-12);
+    }
+
+    #[test]
     fn the_aim_of_a_still_tumble_is_where_it_started() {
         // legs still, a tumble carries the trunk from `start` to `end` in 3 s: aimed at
         // `end` 3 s ahead, the flight must be at `start` now
@@ -417,6 +522,7 @@ mod tests {
         let mut s = Stepper::new(sim, sc.clone(), RewardConfig::default(), 8).holding(Hold {
             seconds: hold_s,
             pose: crate::stepper::HoldPose::Steer,
+            handover_deg: 0.0,
         });
         let n = (sc.duration_s * sc.control_hz).round() as usize;
         let last = (STILL_S * sc.control_hz) as usize;

@@ -358,6 +358,12 @@ pub struct TaskConfig {
     /// ([`crate::HoldPose::Drift`]).
     #[serde(default)]
     pub hold_pose: HoldPose,
+    /// The landing hold's early handover (deg, 0 by default: none): with a steered
+    /// hold, the hold also starts at the first decision at which the sensed attitude is
+    /// within this angle of the flight's aim (meant for `"drift"`, whose aim is right
+    /// at any time; [`Hold::handover_deg`]).
+    #[serde(default)]
+    pub hold_handover_deg: f64,
 }
 
 impl TaskConfig {
@@ -366,6 +372,7 @@ impl TaskConfig {
         Hold {
             seconds: self.hold_last_s,
             pose: self.hold_pose,
+            handover_deg: self.hold_handover_deg,
         }
     }
 }
@@ -626,6 +633,19 @@ impl TaskConfig {
             return bad(format!(
                 "hold_last_s = {} must be at least 0",
                 self.hold_last_s
+            ));
+        }
+        if !(self.hold_handover_deg.is_finite() && (0.0..=180.0).contains(&self.hold_handover_deg))
+        {
+            return bad(format!(
+                "hold_handover_deg = {} must be in [0, 180]",
+                self.hold_handover_deg
+            ));
+        }
+        if self.hold_handover_deg > 0.0 && !(self.hold_pose.steers() && self.hold_last_s > 0.0) {
+            return bad(format!(
+                "hold_handover_deg = {} needs a steered hold (hold_pose \"steer\", \"aim\" or \"drift\", hold_last_s > 0)",
+                self.hold_handover_deg
             ));
         }
         if !(1..=240).contains(&self.decimation) {
@@ -1043,6 +1063,7 @@ mod tests {
             observe_landing_attitude: false,
             hold_last_s: 0.0,
             hold_pose: HoldPose::Last,
+            hold_handover_deg: 0.0,
         };
         (sc, task)
     }
@@ -1156,10 +1177,32 @@ mod tests {
         );
         let bad = TaskConfig {
             hold_last_s: -1.0,
-            ..plain
+            ..plain.clone()
         };
         let err = bad.validate(Path::new(".")).unwrap_err().to_string();
         assert!(err.contains("hold_last_s"), "{err}");
+        for deg in [-1.0, f64::NAN, 200.0] {
+            let bad = TaskConfig {
+                hold_handover_deg: deg,
+                ..plain.clone()
+            };
+            let err = bad.validate(Path::new(".")).unwrap_err().to_string();
+            assert!(err.contains("hold_handover_deg"), "{err}");
+        }
+        let unsteered = TaskConfig {
+            hold_last_s: 1.0,
+            hold_handover_deg: 5.0,
+            ..plain.clone()
+        };
+        let err = unsteered.validate(Path::new(".")).unwrap_err().to_string();
+        assert!(err.contains("needs a steered hold"), "{err}");
+        let steered = TaskConfig {
+            hold_pose: HoldPose::Drift,
+            ..unsteered
+        };
+        // a steered hold passes the check (the test's scenario file does not exist)
+        let err = steered.validate(Path::new(".")).unwrap_err().to_string();
+        assert!(err.contains("unused.toml"), "{err}");
     }
 
     #[test]

@@ -67,6 +67,11 @@ pub struct EpisodeSummary {
     /// self-collision, all four feet below the trunk's plane (None without a success
     /// criterion).
     pub landing_ready: Option<bool>,
+    /// When the controller's landing hold started (s from the episode's start), for a
+    /// run of astrodog's stepper with a hold: its seconds before the landing, or
+    /// earlier where it handed over early ([`crate::Hold::handover_deg`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub hold_start_s: Option<f64>,
     /// How the landing went, in a scenario with a ground whose robot touched it.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub touchdown: Option<TouchdownSummary>,
@@ -147,7 +152,10 @@ pub fn run_stepper(
             s.frame(stepper.sim(), &rec)?;
         }
     }
-    Ok(meter.summary(&controller.describe()))
+    Ok(EpisodeSummary {
+        hold_start_s: stepper.hold_start_s(),
+        ..meter.summary(&controller.describe())
+    })
 }
 
 /// What an episode's summary reports, measured frame by frame: the one measurement of
@@ -319,6 +327,7 @@ impl EpisodeMeter {
             self_collision_steps_end: window_collisions,
             feet_under_trunk_end: self.feet_under,
             landing_ready,
+            hold_start_s: None,
             touchdown: self.touchdown.as_ref().and_then(TouchdownMeter::summary),
             hop: self.hop.as_ref().map(HopMeter::summary),
         }

@@ -142,6 +142,11 @@ pub struct Hold {
     pub seconds: f64,
     /// What the drive holds.
     pub pose: HoldPose,
+    /// An early handover (deg; 0: none): with a steered hold, the hold also starts at
+    /// the first decision at which the sensed attitude lies within this angle of the
+    /// flight's aim ([`Sensed::aim`]; the goal without one), so that the steering law,
+    /// not the policy, rides the rest of the flight.
+    pub handover_deg: f64,
 }
 
 /// The control step from which a landing hold of `hold_s` seconds holds the targets in
@@ -406,6 +411,12 @@ impl Stepper {
         &self.goal
     }
 
+    /// When the landing hold started (s from the episode's start; None before it
+    /// starts, and without one).
+    pub fn hold_start_s(&self) -> Option<f64> {
+        (self.tick >= self.hold_from).then(|| self.hold_from as f64 / self.scenario.control_hz)
+    }
+
     /// Control steps taken.
     pub fn steps(&self) -> usize {
         self.tick
@@ -576,6 +587,7 @@ impl Stepper {
         };
         self.sim.step(&self.applied)?;
         self.tick += 1;
+        self.hand_over_early();
         if self.hold.pose == HoldPose::Drift {
             let aim = self.drifting_aim();
             self.reward.aim(aim);
@@ -594,6 +606,24 @@ impl Stepper {
             feet_under,
             action_change: change,
         }))
+    }
+
+    /// Starts the steered hold now, at a decision due before it, if the hold hands over
+    /// early ([`Hold::handover_deg`]) and the steering law says the time has come
+    /// ([`Steering::hands_over`]).
+    fn hand_over_early(&mut self) {
+        if self.hold.handover_deg <= 0.0 || !self.flying() || !self.decision_due() {
+            return;
+        }
+        let s = self.sensed().clone();
+        let deg = self.hold.handover_deg;
+        if self
+            .steering
+            .as_mut()
+            .is_some_and(|st| st.hands_over(&s, deg))
+        {
+            self.hold_from = self.tick;
+        }
     }
 
     /// Time (s) left to the landing (never negative): to the predicted touchdown on a
@@ -719,6 +749,7 @@ mod tests {
         let mut s = stepper("", 5).holding(Hold {
             seconds: 0.1,
             pose: HoldPose::Last,
+            handover_deg: 0.0,
         });
         let mut c = counter();
         let mut applied = vec![];
@@ -748,6 +779,7 @@ mod tests {
                 Hold {
                     seconds: 0.1,
                     pose: HoldPose::Nominal,
+                    handover_deg: 0.0,
                 }
             }
         }
@@ -778,6 +810,7 @@ mod tests {
         let hold = |pose| Hold {
             seconds: 0.25,
             pose,
+            handover_deg: 0.0,
         };
         let mut aimed = Stepper::new(
             sc.build_sim(&robot, None).unwrap(),
@@ -837,7 +870,11 @@ mod tests {
                 RewardConfig::default(),
                 4,
             )
-            .holding(Hold { seconds: 0.5, pose })
+            .holding(Hold {
+                seconds: 0.5,
+                pose,
+                handover_deg: 0.0,
+            })
         };
         let (mut drifting, mut steered) = (stepper(HoldPose::Drift), stepper(HoldPose::Steer));
         let still = robot.nominal_pose();
@@ -982,5 +1019,41 @@ mod tests {
         let (_, tau, _) = run("torque_limit_scale = 0.01");
         let limit = 0.01 * Robot::a1().limits[0].effort;
         assert!(tau <= limit + 1e-9, "{tau} beyond the scaled limit {limit}");
+    }
+
+    #[test]
+    fn an_early_handover_starts_the_steered_hold_where_the_trunk_would_land_on_the_goal() {
+        // 1 s at 240 Hz, decisions every 8 steps, a drifting hold of the last 0.5 s that
+        // hands over within 5 deg: from the goal itself, still, the legs in the pose,
+        // the first decision after the start hands over; from 30 deg off, none does
+        let run = |attitude: &str| {
+            let sc = Scenario::from_toml(
+                &format!(
+                    "name = \"s\"\nduration_s = 1.0\ncontrol_hz = 240.0\n\
+                     [initial]\nattitude_deg = {attitude}\n"
+                ),
+                "test",
+            )
+            .unwrap();
+            let sim = sc.build_sim(&Robot::a1(), None).unwrap();
+            let mut s = Stepper::new(sim, sc, RewardConfig::default(), 8).holding(Hold {
+                seconds: 0.5,
+                pose: HoldPose::Drift,
+                handover_deg: 5.0,
+            });
+            let mut c = counter();
+            c.base = Robot::a1().nominal_pose().map(|q| q - 0.01);
+            for _ in 0..240 {
+                s.control_step(&mut c).unwrap();
+            }
+            c.times
+        };
+        assert_eq!(run("[0.0, 0.0, 0.0]"), vec![0.0], "handed over at step 8");
+        let off = run("[0.0, 30.0, 0.0]");
+        assert_eq!(
+            off.len(),
+            15,
+            "decisions at steps 0, 8, .., 112: the hold from 120"
+        );
     }
 }

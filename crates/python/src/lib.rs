@@ -1156,9 +1156,43 @@ impl Flight {
     }
 
     /// Whether the policy decides at control step `step` (every `decimation` steps, and
-    /// none in its landing hold, as astrodog's own stepper decides).
-    fn decides(&self, step: usize) -> bool {
-        astrodog_env::decides_at(step, self.decimation, self.hold_from)
+    /// none in its landing hold, as astrodog's own stepper decides). A policy whose hold
+    /// hands over early (`hold_handover_deg` in its file) needs the state there (joint
+    /// angles and speeds, the trunk's attitude w x y z and body rate, as
+    /// [`Flight::observe`] takes them): at a decision the hold may start instead
+    /// ([`astrodog_env::landing::Steering::hands_over`]), and then this step's targets
+    /// are [`Flight::hold_targets`]'.
+    #[pyo3(signature = (step, q = None, qd = None, quat_wxyz = None, body_rate = None))]
+    fn decides(
+        &mut self,
+        step: usize,
+        q: Option<Vec<f64>>,
+        qd: Option<Vec<f64>>,
+        quat_wxyz: Option<Vec<f64>>,
+        body_rate: Option<Vec<f64>>,
+    ) -> PyResult<bool> {
+        let due = astrodog_env::decides_at(step, self.decimation, self.hold_from);
+        let deg = self.hold.handover_deg;
+        let Some(steering) = self
+            .steering
+            .as_mut()
+            .filter(|_| due && step > 0 && deg > 0.0)
+        else {
+            return Ok(due);
+        };
+        let (Some(q), Some(qd), Some(quat_wxyz), Some(body_rate)) = (q, qd, quat_wxyz, body_rate)
+        else {
+            return Err(PyValueError::new_err(
+                "this policy's landing hold hands over early: decides needs q, qd, quat_wxyz and body_rate",
+            ));
+        };
+        let t = step as f64 / self.scenario.control_hz;
+        let sensed = sensed_of(&self.scenario, t, &q, &qd, &quat_wxyz, &body_rate)?;
+        if steering.hands_over(&sensed, deg) {
+            self.hold_from = step;
+            return Ok(false);
+        }
+        Ok(true)
     }
 
     /// The joint targets (rad) the landing hold commands at control step `step`, else

@@ -310,6 +310,19 @@ impl Checked {
                 TrainError::Policy(format!("policy {shown}: bad hold_pose {}", one_line(p)))
             })?,
         };
+        let handover_deg = match meta.get("hold_handover_deg") {
+            None => 0.0,
+            Some(h) => h
+                .parse::<f64>()
+                .ok()
+                .filter(|h| h.is_finite() && *h >= 0.0)
+                .ok_or_else(|| {
+                    TrainError::Policy(format!(
+                        "policy {shown}: bad hold_handover_deg {}",
+                        one_line(h)
+                    ))
+                })?,
+        };
         let planar = match meta.get("planar").map(String::as_str) {
             None => None,
             Some("true") => Some(true),
@@ -330,6 +343,7 @@ impl Checked {
             hold: Hold {
                 seconds: hold_last_s,
                 pose: hold_pose,
+                handover_deg,
             },
             planar,
         })

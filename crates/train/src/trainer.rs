@@ -238,6 +238,12 @@ pub fn policy_metadata(
     if cfg.task.hold_last_s > 0.0 {
         meta.insert("hold_last_s".into(), cfg.task.hold_last_s.to_string());
         meta.insert("hold_pose".into(), cfg.task.hold_pose.name().into());
+        if cfg.task.hold_handover_deg > 0.0 {
+            meta.insert(
+                "hold_handover_deg".into(),
+                cfg.task.hold_handover_deg.to_string(),
+            );
+        }
     }
     meta
 }
