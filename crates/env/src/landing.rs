@@ -162,8 +162,18 @@ impl Steering {
         let (l, ic, _) = self.sensed_momentum(s);
         let rate = ic.try_inverse().unwrap_or_else(Matrix3::identity) * (s.attitude.inverse() * l);
         Aim {
-            goal: self.aim(s, s.time_left),
+            goal: self.drift_goal(s),
             rate,
+        }
+    }
+
+    /// The attitude of [`Steering::drift_aim`]: [`Steering::aim`] over the time left,
+    /// its heading fixed (the one the drift from the present attitude lands nearest): a
+    /// turn about the aim's up axis is not free, since it changes where the drift lands.
+    pub fn drift_goal(&self, s: &Sensed) -> Goal {
+        Goal {
+            free_yaw: false,
+            ..self.aim(s, s.time_left)
         }
     }
 
@@ -474,6 +484,21 @@ mod tests {
                 "aim {off:.3} deg off the start (free yaw {free_yaw})"
             );
         }
+    }
+
+    #[test]
+    fn the_drifting_aim_of_a_free_heading_fixes_its_own_heading() {
+        // a turn about the aim's own up axis changes where the drift lands, so it counts
+        let (robot, sim, still) = still_tumble();
+        let goal = Goal {
+            target: UnitQuaternion::identity(),
+            free_yaw: true,
+        };
+        let st = Steering::new(&robot, goal, 1.0, 0.1, still);
+        let aim = st.drift_aim(&sensed_exactly(&sim, 3.0)).goal;
+        assert!(!aim.free_yaw);
+        let turned = aim.target * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.3);
+        assert!((aim.error(&turned).norm() - 0.3).abs() < 1e-9);
     }
 
     #[test]

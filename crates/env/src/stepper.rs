@@ -383,7 +383,7 @@ impl Stepper {
             com_velocity: None,
             aim: None,
         };
-        Some(st.aim(&truth, truth.time_left))
+        Some(st.drift_goal(&truth))
     }
 
     /// The simulator.
