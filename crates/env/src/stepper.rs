@@ -372,18 +372,26 @@ impl Stepper {
     /// without a steered hold, or once the flight is over.
     fn drifting_aim(&self) -> Option<Goal> {
         let st = self.steering.as_ref().filter(|_| self.flying())?;
-        let truth = Sensed {
+        Some(st.drift_goal(&self.truth()))
+    }
+
+    /// The state as exact sensors would report it (no noise, no bias, no aim).
+    fn truth(&self) -> Sensed {
+        Sensed {
             t: self.sim.time(),
             time_left: self.time_left(),
             q: self.sim.joint_positions(),
             qd: self.sim.joint_velocities(),
             attitude: self.sim.attitude(),
             body_rate: self.sim.body_rate(),
-            touching_ground: false,
-            com_velocity: None,
+            touching_ground: !self.sim.ground_links().is_empty(),
+            com_velocity: self
+                .scenario
+                .ground
+                .is_some()
+                .then(|| self.sim.momentum().com_velocity),
             aim: None,
-        };
-        Some(st.drift_goal(&truth))
+        }
     }
 
     /// The simulator.
@@ -436,59 +444,42 @@ impl Stepper {
     /// bias. Drawn once per control step (asking twice gives the same reading).
     pub fn sensed(&mut self) -> &Sensed {
         if self.sensed.as_ref().is_none_or(|(t, _)| *t != self.tick) {
+            let mut s = self.truth();
             let p = &self.scenario.perturb;
-            let mut q = self.sim.joint_positions();
-            let mut qd = self.sim.joint_velocities();
-            let mut att = self.sim.attitude() * self.bias;
+            s.attitude *= self.bias;
             if p.attitude_noise_deg > 0.0 {
-                let s = p.attitude_noise_deg.to_radians();
+                let sd = p.attitude_noise_deg.to_radians();
                 let n = Vector3::new(
                     normal(&mut self.noise),
                     normal(&mut self.noise),
                     normal(&mut self.noise),
-                ) * s;
-                att *= UnitQuaternion::from_scaled_axis(n);
+                ) * sd;
+                s.attitude *= UnitQuaternion::from_scaled_axis(n);
             }
             if p.joint_noise_rad > 0.0 {
-                for v in &mut q {
+                for v in &mut s.q {
                     *v += p.joint_noise_rad * normal(&mut self.noise);
                 }
             }
             if p.joint_speed_noise_radps > 0.0 {
-                for v in &mut qd {
+                for v in &mut s.qd {
                     *v += p.joint_speed_noise_radps * normal(&mut self.noise);
                 }
             }
-            let mut body_rate = self.sim.body_rate();
             if p.body_rate_noise_dps > 0.0 {
-                let s = p.body_rate_noise_dps.to_radians();
+                let sd = p.body_rate_noise_dps.to_radians();
                 for k in 0..3 {
-                    body_rate[k] += s * normal(&mut self.gyro_noise);
+                    s.body_rate[k] += sd * normal(&mut self.gyro_noise);
                 }
             }
-            let s = Sensed {
-                t: self.sim.time(),
-                time_left: self.time_left(),
-                q,
-                qd,
-                attitude: att,
-                body_rate,
-                touching_ground: !self.sim.ground_links().is_empty(),
-                com_velocity: self
-                    .scenario
-                    .ground
-                    .is_some()
-                    .then(|| self.sim.momentum().com_velocity),
-                aim: None,
-            };
-            let aim = aim_at(
+            s.aim = aim_at(
                 &self.hold,
                 self.steering.as_ref(),
                 &s,
                 self.tick,
                 self.hold_from,
             );
-            self.sensed = Some((self.tick, Sensed { aim, ..s }));
+            self.sensed = Some((self.tick, s));
         }
         &self.sensed.as_ref().expect("just set").1
     }

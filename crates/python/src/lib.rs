@@ -1060,6 +1060,24 @@ fn sensed_of(
     })
 }
 
+/// What a controller senses at control step `step` of a state given as optional
+/// arguments (joint angles, joint speeds, attitude w x y z, body rate), which a landing
+/// hold that `needs` them requires: an error naming them when one is missing.
+fn sensed_at(
+    sc: &Scenario,
+    step: usize,
+    state: [Option<Vec<f64>>; 4],
+    needs: &str,
+) -> PyResult<Sensed> {
+    let [Some(q), Some(qd), Some(quat_wxyz), Some(body_rate)] = state else {
+        return Err(PyValueError::new_err(format!(
+            "this policy's landing hold {needs} needs q, qd, quat_wxyz and body_rate"
+        )));
+    };
+    let t = step as f64 / sc.control_hz;
+    sensed_of(sc, t, &q, &qd, &quat_wxyz, &body_rate)
+}
+
 #[pymethods]
 impl Flight {
     /// The scenario file and the policy file (checked to fit, as `astrodog run` checks).
@@ -1180,14 +1198,12 @@ impl Flight {
         else {
             return Ok(due);
         };
-        let (Some(q), Some(qd), Some(quat_wxyz), Some(body_rate)) = (q, qd, quat_wxyz, body_rate)
-        else {
-            return Err(PyValueError::new_err(
-                "this policy's landing hold hands over early: decides needs q, qd, quat_wxyz and body_rate",
-            ));
-        };
-        let t = step as f64 / self.scenario.control_hz;
-        let sensed = sensed_of(&self.scenario, t, &q, &qd, &quat_wxyz, &body_rate)?;
+        let sensed = sensed_at(
+            &self.scenario,
+            step,
+            [q, qd, quat_wxyz, body_rate],
+            "hands over early: decides",
+        )?;
         if steering.hands_over(&sensed, deg) {
             self.hold_from = step;
             return Ok(false);
@@ -1218,14 +1234,12 @@ impl Flight {
         if !astrodog_env::steers_at(step, self.decimation, self.hold_from) {
             return Ok(None);
         }
-        let (Some(q), Some(qd), Some(quat_wxyz), Some(body_rate)) = (q, qd, quat_wxyz, body_rate)
-        else {
-            return Err(PyValueError::new_err(
-                "this policy's landing hold steers: hold_targets needs q, qd, quat_wxyz and body_rate",
-            ));
-        };
-        let t = step as f64 / self.scenario.control_hz;
-        let sensed = sensed_of(&self.scenario, t, &q, &qd, &quat_wxyz, &body_rate)?;
+        let sensed = sensed_at(
+            &self.scenario,
+            step,
+            [q, qd, quat_wxyz, body_rate],
+            "steers: hold_targets",
+        )?;
         let dt = self.decimation as f64 / self.scenario.control_hz;
         Ok(Some(steering.targets(&sensed, dt).to_vec()))
     }

@@ -293,36 +293,26 @@ impl Checked {
                 TrainError::Policy(format!("policy {shown}: bad decimation {}", one_line(d)))
             })?,
         };
-        // policies written before the landing hold existed decide to the end
-        let hold_last_s = match meta.get("hold_last_s") {
-            None => 0.0,
+        // an optional number of at least 0 (0 without it)
+        let non_negative = |key: &str| match meta.get(key) {
+            None => Ok(0.0),
             Some(h) => h
                 .parse::<f64>()
                 .ok()
                 .filter(|h| h.is_finite() && *h >= 0.0)
                 .ok_or_else(|| {
-                    TrainError::Policy(format!("policy {shown}: bad hold_last_s {}", one_line(h)))
-                })?,
+                    TrainError::Policy(format!("policy {shown}: bad {key} {}", one_line(h)))
+                }),
         };
+        // policies written before the landing hold existed decide to the end
+        let hold_last_s = non_negative("hold_last_s")?;
         let hold_pose = match meta.get("hold_pose") {
             None => HoldPose::Last,
             Some(p) => HoldPose::from_name(p).ok_or_else(|| {
                 TrainError::Policy(format!("policy {shown}: bad hold_pose {}", one_line(p)))
             })?,
         };
-        let handover_deg = match meta.get("hold_handover_deg") {
-            None => 0.0,
-            Some(h) => h
-                .parse::<f64>()
-                .ok()
-                .filter(|h| h.is_finite() && *h >= 0.0)
-                .ok_or_else(|| {
-                    TrainError::Policy(format!(
-                        "policy {shown}: bad hold_handover_deg {}",
-                        one_line(h)
-                    ))
-                })?,
-        };
+        let handover_deg = non_negative("hold_handover_deg")?;
         let planar = match meta.get("planar").map(String::as_str) {
             None => None,
             Some("true") => Some(true),
