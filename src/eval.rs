@@ -130,6 +130,13 @@ struct Aggregate {
     /// (m), and the median and largest tumble at liftoff (deg/s, largest axis).
     #[serde(skip_serializing_if = "Option::is_none")]
     hops: Option<HopAggregate>,
+    /// Over the episodes whose controller has a landing hold: the median time it
+    /// started (s), and the share that started it early, before its seconds before
+    /// the landing ([`astrodog_env::Hold::handover_deg`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    median_hold_start_s: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    early_handover_rate: Option<f64>,
 }
 
 /// What the hops of an eval set did, against what was commanded.
@@ -303,7 +310,11 @@ fn aggregate(episodes: &[(&Scenario, &EpisodeSummary)]) -> Aggregate {
     let landed = touched.iter().filter(|t| t.landed).count();
     let frames: usize = episodes.iter().map(|e| e.1.steps + 1).sum();
     let collisions: usize = episodes.iter().map(|e| e.1.self_collision_steps).sum();
+    let holds: Vec<f64> = episodes.iter().filter_map(|e| e.1.hold_start_s).collect();
+    let early = episodes.iter().filter(|e| e.1.early_handover).count();
     Aggregate {
+        median_hold_start_s: (!holds.is_empty()).then(|| median(holds.clone())),
+        early_handover_rate: (!holds.is_empty()).then(|| early as f64 / holds.len() as f64),
         success_rate: successes / n,
         landing_ready_rate: ready / n,
         mean_final_error_deg: mean_err,
@@ -502,6 +513,12 @@ pub fn eval_cmd(args: EvalArgs, robot: Robot) -> Result<()> {
         a.median_joint_speed_rms_end,
         a.self_collision_frame_fraction * 100.0
     );
+    if let (Some(t), Some(early)) = (a.median_hold_start_s, a.early_handover_rate) {
+        println!(
+            "landing hold from {t:.2} s (median); handed over early in {:.1}%",
+            early * 100.0
+        );
+    }
     if let Some(rate) = a.landed_rate {
         println!(
             "landed {:.1}%; largest rebound {:.1}% of the impact speed; {}",

@@ -72,6 +72,10 @@ pub struct EpisodeSummary {
     /// earlier where it handed over early ([`crate::Hold::handover_deg`]).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub hold_start_s: Option<f64>,
+    /// Whether that hold started early, handed over before its seconds before the
+    /// landing.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub early_handover: bool,
     /// How the landing went, in a scenario with a ground whose robot touched it.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub touchdown: Option<TouchdownSummary>,
@@ -154,6 +158,7 @@ pub fn run_stepper(
     }
     Ok(EpisodeSummary {
         hold_start_s: stepper.hold_start_s(),
+        early_handover: stepper.handed_over_early(),
         ..meter.summary(&controller.describe())
     })
 }
@@ -328,6 +333,7 @@ impl EpisodeMeter {
             feet_under_trunk_end: self.feet_under,
             landing_ready,
             hold_start_s: None,
+            early_handover: false,
             touchdown: self.touchdown.as_ref().and_then(TouchdownMeter::summary),
             hop: self.hop.as_ref().map(HopMeter::summary),
         }

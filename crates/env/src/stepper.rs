@@ -260,6 +260,8 @@ pub struct Stepper {
     standing: bool,
     /// How far a leg reaches (m; computed for a hop only).
     reach: f64,
+    /// Whether the hold started early ([`Hold::handover_deg`]).
+    early: bool,
 }
 
 impl Stepper {
@@ -322,6 +324,7 @@ impl Stepper {
             sensed: None,
             feet,
             scenario,
+            early: false,
         }
     }
 
@@ -358,6 +361,7 @@ impl Stepper {
             hold.seconds,
         );
         self.hold_targets = hold.pose.targets(self.sim.model());
+        self.early = false;
         self.steering = (hold.pose.steers() && self.hold_from != usize::MAX)
             .then(|| Steering::for_scenario(self.sim.model(), &self.scenario));
         if hold.pose == HoldPose::Drift {
@@ -423,6 +427,11 @@ impl Stepper {
     /// starts, and without one).
     pub fn hold_start_s(&self) -> Option<f64> {
         (self.tick >= self.hold_from).then(|| self.hold_from as f64 / self.scenario.control_hz)
+    }
+
+    /// Whether the landing hold started early ([`Hold::handover_deg`]).
+    pub fn handed_over_early(&self) -> bool {
+        self.early
     }
 
     /// Control steps taken.
@@ -614,6 +623,7 @@ impl Stepper {
             .is_some_and(|st| st.hands_over(&s, deg))
         {
             self.hold_from = self.tick;
+            self.early = true;
         }
     }
 
@@ -1037,14 +1047,17 @@ mod tests {
             for _ in 0..240 {
                 s.control_step(&mut c).unwrap();
             }
-            c.times
+            (c.times, s.handed_over_early(), s.hold_start_s())
         };
-        assert_eq!(run("[0.0, 0.0, 0.0]"), vec![0.0], "handed over at step 8");
-        let off = run("[0.0, 30.0, 0.0]");
+        let (times, early, from) = run("[0.0, 0.0, 0.0]");
+        assert_eq!(times, vec![0.0], "handed over at step 8");
+        assert!(early && (from.unwrap() - 8.0 / 240.0).abs() < 1e-12);
+        let (times, early, from) = run("[0.0, 30.0, 0.0]");
         assert_eq!(
-            off.len(),
+            times.len(),
             15,
             "decisions at steps 0, 8, .., 112: the hold from 120"
         );
+        assert!(!early && (from.unwrap() - 0.5).abs() < 1e-12);
     }
 }
