@@ -195,8 +195,8 @@ impl Steering {
     /// How far (rad) from the goal the trunk lands if the legs move into the landing
     /// pose now, as the hold moves them (a straight line in joint space at
     /// [`MAX_JOINT_SPEED`]), and stay there: the trunk turned by the move (the centroidal
-    /// map along the path, `MOVE_STEPS` steps) and drifting with the sensed momentum for
-    /// the rest of the time left ([`Steering::predict`]).
+    /// map along the path, `MOVE_STEPS` steps) and drifting with the momentum `l` (world
+    /// frame) for the rest of the time left ([`Steering::predict`]).
     pub fn landing_error(&self, s: &Sensed, l: &Vector3<f64>) -> f64 {
         self.goal.error(&self.landing_after_move(s, l)).norm()
     }

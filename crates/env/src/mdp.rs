@@ -359,9 +359,9 @@ pub struct TaskConfig {
     #[serde(default)]
     pub hold_pose: HoldPose,
     /// The landing hold's early handover (deg, 0 by default: none): with a steered
-    /// hold, the hold also starts at the first decision at which the sensed attitude is
-    /// within this angle of the flight's aim (meant for `"drift"`, whose aim is right
-    /// at any time; [`Hold::handover_deg`]).
+    /// hold, the hold also starts at the first decision from which the trunk would land
+    /// within this angle of the goal were the legs to move into the landing pose now
+    /// (meant for `"drift"`, whose aim is right at any time; [`Hold::handover_deg`]).
     #[serde(default)]
     pub hold_handover_deg: f64,
 }

@@ -143,9 +143,10 @@ pub struct Hold {
     /// What the drive holds.
     pub pose: HoldPose,
     /// An early handover (deg; 0: none): with a steered hold, the hold also starts at
-    /// the first decision at which the sensed attitude lies within this angle of the
-    /// flight's aim ([`Sensed::aim`]; the goal without one), so that the steering law,
-    /// not the policy, rides the rest of the flight.
+    /// the first decision (after the first) from which the trunk would land within
+    /// this angle of the goal were the legs to move into the landing pose now
+    /// ([`Steering::hands_over`]), so that the steering law, not the policy, rides the
+    /// rest of the flight.
     pub handover_deg: f64,
 }
 
