@@ -150,6 +150,22 @@ pub struct Hold {
     pub handover_deg: f64,
 }
 
+impl Hold {
+    /// The steering law of this hold, when it steers ([`HoldPose::steers`]) and starts
+    /// at all (`hold_from`, the control step it starts at, is not `usize::MAX`): the
+    /// nominal `robot`'s, for `scenario`. Every stepping loop, astrodog's and another
+    /// simulator's, builds it by this.
+    pub fn steering(
+        &self,
+        robot: &Robot,
+        scenario: &Scenario,
+        hold_from: usize,
+    ) -> Option<Steering> {
+        (self.pose.steers() && hold_from != usize::MAX)
+            .then(|| Steering::for_scenario(robot, scenario))
+    }
+}
+
 /// The control step from which a landing hold of `hold_s` seconds holds the targets in
 /// an episode of `num_steps` steps at `control_hz` (`usize::MAX` without a hold).
 pub fn hold_start(num_steps: usize, control_hz: f64, hold_s: f64) -> usize {
@@ -363,8 +379,7 @@ impl Stepper {
         );
         self.hold_targets = hold.pose.targets(self.sim.model());
         self.early = false;
-        self.steering = (hold.pose.steers() && self.hold_from != usize::MAX)
-            .then(|| Steering::for_scenario(self.sim.model(), &self.scenario));
+        self.steering = hold.steering(self.sim.model(), &self.scenario, self.hold_from);
         if hold.pose == HoldPose::Drift {
             // the progress term counts from the first drifting aim
             self.reward.aim(self.drifting_aim());
@@ -380,7 +395,9 @@ impl Stepper {
         Some(st.drift_goal(&self.truth()))
     }
 
-    /// The state as exact sensors would report it (no noise, no bias, no aim).
+    /// The flight's state as exact sensors would report it (no noise, no bias, no aim),
+    /// without the ground's readings ([`Stepper::sensed`] adds them): what the drifting
+    /// aim of the reward reads at every control step.
     fn truth(&self) -> Sensed {
         Sensed {
             t: self.sim.time(),
@@ -389,12 +406,8 @@ impl Stepper {
             qd: self.sim.joint_velocities(),
             attitude: self.sim.attitude(),
             body_rate: self.sim.body_rate(),
-            touching_ground: !self.sim.ground_links().is_empty(),
-            com_velocity: self
-                .scenario
-                .ground
-                .is_some()
-                .then(|| self.sim.momentum().com_velocity),
+            touching_ground: false,
+            com_velocity: None,
             aim: None,
         }
     }
@@ -454,7 +467,15 @@ impl Stepper {
     /// bias. Drawn once per control step (asking twice gives the same reading).
     pub fn sensed(&mut self) -> &Sensed {
         if self.sensed.as_ref().is_none_or(|(t, _)| *t != self.tick) {
-            let mut s = self.truth();
+            let mut s = Sensed {
+                touching_ground: !self.sim.ground_links().is_empty(),
+                com_velocity: self
+                    .scenario
+                    .ground
+                    .is_some()
+                    .then(|| self.sim.momentum().com_velocity),
+                ..self.truth()
+            };
             let p = &self.scenario.perturb;
             s.attitude *= self.bias;
             if p.attitude_noise_deg > 0.0 {

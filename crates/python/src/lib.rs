@@ -1087,17 +1087,14 @@ impl Flight {
         let robot = load_robot(urdf.as_deref())?;
         let sc = Scenario::from_file(&scenario).map_err(err)?;
         let c = astrodog_train::PolicyController::load(&policy, &robot, &sc).map_err(err)?;
+        let hold_from = astrodog_env::hold_start(sc.num_steps(), sc.control_hz, c.hold().seconds);
         Ok(Self {
             goal: sc.goal(),
             spec: c.observation_spec(),
             decimation: c.decimation(),
-            hold_from: astrodog_env::hold_start(sc.num_steps(), sc.control_hz, c.hold().seconds),
+            hold_from,
             hold_targets: c.hold().pose.targets(&robot),
-            steering: c
-                .hold()
-                .pose
-                .steers()
-                .then(|| astrodog_env::landing::Steering::for_scenario(&robot, &sc)),
+            steering: c.hold().steering(&robot, &sc, hold_from),
             hold: c.hold(),
             robot,
             scenario: sc,
