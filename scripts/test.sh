@@ -23,7 +23,7 @@ case "${CARGO_TARGET_DIR:-}" in /*) target="$CARGO_TARGET_DIR" ;; esac
 # the Python package, as `pip install ./python` builds it, with the pinned packages of
 # python/requirements-test.txt (maturin among them, so no isolated build environment)
 # and in the dev profile, so that it reuses the crates cargo test has just compiled
-# (every dependency and the simulator crates are at opt-level 3 there too)
+# (the physics step's, PPO's and the simulator's crates are at opt-level 3 there too)
 python3 -m venv "$target/pyvenv"
 "$target/pyvenv/bin/pip" install "${pip[@]}" -r python/requirements-test.txt
 # the wheel is built once, for both environments (maturin is run from the environment's
