@@ -1,12 +1,15 @@
 //! Rollouts on every core. With a random stream per environment (`[run] streams`, the
 //! default) each environment of an update runs on its own, with its own seeded stream
-//! and inference, and the environments go to the threads by work stealing: the same
+//! and inference, and the threads take the environments from one queue, the costlier
+//! first (an episode in the `accurate` fidelity steps its solver four times): the same
 //! seed gives bit-identical rollouts on any number of threads, or of Ray actors. With a
 //! stream per worker the environments are split into one fixed contiguous group per
 //! worker, each stepped with batched inference (one forward pass per control step for
 //! the group) and the worker's stream: the same seed and thread count give bit-identical
 //! rollouts.
 
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
 use std::time::Instant;
 
 use astrodog_env::MdpEnv;
@@ -93,14 +96,7 @@ pub fn collect(
 ) -> Result<(Rollout, RolloutStats), TrainError> {
     let start = Instant::now();
     let parts: Vec<Result<RolloutPart, TrainError>> = match cfg.run.streams {
-        // one environment per task: a thread that finishes takes the next
-        Streams::Environment => pool.install(|| {
-            (0..cfg.run.envs)
-                .into_par_iter()
-                .with_max_len(1)
-                .map(|e| run_env(ppo, robot, scenario, cfg, update, e))
-                .collect()
-        }),
+        Streams::Environment => run_envs_queued(ppo, robot, scenario, cfg, update, pool),
         Streams::Worker => {
             let workers = pool.current_num_threads().min(cfg.run.envs).max(1);
             let bounds = worker_bounds(cfg.run.envs, workers);
@@ -233,6 +229,65 @@ pub fn collect_part(
     }
 }
 
+/// Every environment of update `update` on its own stream (`streams = "environment"`),
+/// in environment order. The environments are built and their first episodes drawn
+/// first; then each thread of `pool` takes the next from one queue ordered by the
+/// physics steps of those episodes, the costliest first, so that no thread is left
+/// with an `accurate` episode at the end while the other waits. What each
+/// environment does depends only on its stream, not on the order or the thread.
+fn run_envs_queued(
+    ppo: &Ppo,
+    robot: &Robot,
+    scenario: &Scenario,
+    cfg: &TrainConfig,
+    update: u64,
+    pool: &rayon::ThreadPool,
+) -> Vec<Result<RolloutPart, TrainError>> {
+    let n = cfg.run.envs;
+    let started: Vec<Result<Group, TrainError>> = pool.install(|| {
+        (0..n)
+            .into_par_iter()
+            .map(|e| {
+                Group::start(
+                    robot,
+                    scenario,
+                    cfg,
+                    stream_seed(cfg.run.seed, update, e as u64),
+                    1,
+                )
+            })
+            .collect()
+    });
+    let cost = |g: &Result<Group, TrainError>| g.as_ref().map_or(usize::MAX, Group::cost);
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by_key(|&e| std::cmp::Reverse(cost(&started[e])));
+    let slots: Vec<Mutex<Option<Result<Group, TrainError>>>> =
+        started.into_iter().map(|g| Mutex::new(Some(g))).collect();
+    let done: Vec<Mutex<Option<Result<RolloutPart, TrainError>>>> =
+        (0..n).map(|_| Mutex::new(None)).collect();
+    let next = AtomicUsize::new(0);
+    pool.scope(|s| {
+        for _ in 0..pool.current_num_threads().min(n) {
+            s.spawn(|_| loop {
+                let k = next.fetch_add(1, Ordering::Relaxed);
+                let Some(&e) = order.get(k) else { break };
+                let part = take(&slots[e])
+                    .expect("each environment is taken once")
+                    .and_then(|g| g.play(ppo, cfg));
+                *done[e].lock().unwrap_or_else(|p| p.into_inner()) = Some(part);
+            });
+        }
+    });
+    done.iter()
+        .map(|m| take(m).expect("every environment ran"))
+        .collect()
+}
+
+/// The value in a slot, taken out (a slot whose holder panicked still gives its value).
+fn take<T>(m: &Mutex<Option<T>>) -> Option<T> {
+    m.lock().unwrap_or_else(|p| p.into_inner()).take()
+}
+
 /// Environment `e` of update `update` alone, on its own stream (`streams =
 /// "environment"`).
 fn run_env(
@@ -258,75 +313,121 @@ fn run_group(
     seed: u64,
     n: usize,
 ) -> Result<RolloutPart, TrainError> {
-    let start = Instant::now();
-    let steps = cfg.steps_per_env();
-    let obs_dim = cfg.task.observation().len();
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut envs: Vec<MdpEnv> = (0..n)
-        .map(|_| MdpEnv::new(robot, scenario, &cfg.task, &cfg.reward, &mut rng))
-        .collect::<Result<_, _>>()
-        .map_err(|e| TrainError::Sim(e.to_string()))?;
-    let mut part = RolloutPart {
-        transitions: Rollout::new(n, steps, obs_dim, NUM_JOINTS),
-        stats: RolloutStats::default(),
-    };
-    let mut returns = vec![0.0f64; n];
-    let scale = cfg.reward_scale() as f32;
-    let mut obs = vec![0.0f32; n * obs_dim];
-    let mut next_obs = vec![0.0f32; obs_dim];
-    for _ in 0..steps {
+    Group::start(robot, scenario, cfg, seed, n)?.play(ppo, cfg)
+}
+
+/// Environments built on one stream, their first episodes drawn, not yet stepped.
+struct Group {
+    rng: ChaCha8Rng,
+    envs: Vec<MdpEnv>,
+    /// When the group was started (its part's wall time counts from here).
+    start: Instant,
+}
+
+impl Group {
+    /// `n` environments drawing their episodes and action noise from one stream
+    /// seeded `seed`.
+    fn start(
+        robot: &Robot,
+        scenario: &Scenario,
+        cfg: &TrainConfig,
+        seed: u64,
+        n: usize,
+    ) -> Result<Group, TrainError> {
+        let start = Instant::now();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let envs = (0..n)
+            .map(|_| MdpEnv::new(robot, scenario, &cfg.task, &cfg.reward, &mut rng))
+            .collect::<Result<_, _>>()
+            .map_err(|e| TrainError::Sim(e.to_string()))?;
+        Ok(Group { rng, envs, start })
+    }
+
+    /// Solver iterations per control step of the first episodes, summed: what a
+    /// control step of the group costs, near enough to order groups by.
+    fn cost(&self) -> usize {
+        self.envs
+            .iter()
+            .map(|e| {
+                let c = e.sim().config();
+                c.physics_steps * c.solver_iterations
+            })
+            .sum()
+    }
+
+    /// Steps the group for one update's `steps_per_env` steps with batched inference.
+    fn play(self, ppo: &Ppo, cfg: &TrainConfig) -> Result<RolloutPart, TrainError> {
+        let Group {
+            mut rng,
+            mut envs,
+            start,
+        } = self;
+        let n = envs.len();
+        let steps = cfg.steps_per_env();
+        let obs_dim = cfg.task.observation().len();
+        let mut part = RolloutPart {
+            transitions: Rollout::new(n, steps, obs_dim, NUM_JOINTS),
+            stats: RolloutStats::default(),
+        };
+        let mut returns = vec![0.0f64; n];
+        let scale = cfg.reward_scale() as f32;
+        let mut obs = vec![0.0f32; n * obs_dim];
+        let mut next_obs = vec![0.0f32; obs_dim];
+        for _ in 0..steps {
+            for (i, env) in envs.iter_mut().enumerate() {
+                env.observe(&mut obs[i * obs_dim..(i + 1) * obs_dim]);
+            }
+            let t0 = Instant::now();
+            let (actions, log_probs, values) = ppo
+                .act(&obs, n, &mut rng)
+                .map_err(|e| TrainError::Ppo(e.to_string()))?;
+            part.stats.inference_s += t0.elapsed().as_secs_f64();
+            part.transitions.obs.extend_from_slice(&obs);
+            part.transitions.actions.extend_from_slice(&actions);
+            part.transitions.log_probs.extend_from_slice(&log_probs);
+            part.transitions.values.extend_from_slice(&values);
+            for (i, env) in envs.iter_mut().enumerate() {
+                let t1 = Instant::now();
+                let out = env.step(&actions[i * NUM_JOINTS..(i + 1) * NUM_JOINTS]);
+                part.stats.physics_s += t1.elapsed().as_secs_f64();
+                returns[i] += out.reward.total;
+                part.transitions
+                    .rewards
+                    .push(out.reward.total as f32 * scale);
+                part.transitions.dones.push(out.done);
+                let mut boot = 0.0;
+                if out.done {
+                    if out.truncated {
+                        env.observe(&mut next_obs);
+                        boot = ppo
+                            .values(&next_obs, 1)
+                            .map_err(|e| TrainError::Ppo(e.to_string()))?[0];
+                    }
+                    let err = env.attitude_error_deg();
+                    let worst = err.iter().map(|x| x.abs()).fold(0.0, f64::max);
+                    let s = &mut part.stats;
+                    s.episodes += 1;
+                    s.return_sum += returns[i];
+                    s.final_error_sum += worst;
+                    s.successes +=
+                        usize::from(!out.blew_up && worst <= cfg.run.success_tolerance_deg);
+                    s.blowups += usize::from(out.blew_up);
+                    returns[i] = 0.0;
+                    let t2 = Instant::now();
+                    env.reset(&mut rng)
+                        .map_err(|e| TrainError::Sim(e.to_string()))?;
+                    part.stats.physics_s += t2.elapsed().as_secs_f64();
+                }
+                part.transitions.bootstrap.push(boot);
+            }
+        }
         for (i, env) in envs.iter_mut().enumerate() {
             env.observe(&mut obs[i * obs_dim..(i + 1) * obs_dim]);
         }
-        let t0 = Instant::now();
-        let (actions, log_probs, values) = ppo
-            .act(&obs, n, &mut rng)
+        part.transitions.last_values = ppo
+            .values(&obs, n)
             .map_err(|e| TrainError::Ppo(e.to_string()))?;
-        part.stats.inference_s += t0.elapsed().as_secs_f64();
-        part.transitions.obs.extend_from_slice(&obs);
-        part.transitions.actions.extend_from_slice(&actions);
-        part.transitions.log_probs.extend_from_slice(&log_probs);
-        part.transitions.values.extend_from_slice(&values);
-        for (i, env) in envs.iter_mut().enumerate() {
-            let t1 = Instant::now();
-            let out = env.step(&actions[i * NUM_JOINTS..(i + 1) * NUM_JOINTS]);
-            part.stats.physics_s += t1.elapsed().as_secs_f64();
-            returns[i] += out.reward.total;
-            part.transitions
-                .rewards
-                .push(out.reward.total as f32 * scale);
-            part.transitions.dones.push(out.done);
-            let mut boot = 0.0;
-            if out.done {
-                if out.truncated {
-                    env.observe(&mut next_obs);
-                    boot = ppo
-                        .values(&next_obs, 1)
-                        .map_err(|e| TrainError::Ppo(e.to_string()))?[0];
-                }
-                let err = env.attitude_error_deg();
-                let worst = err.iter().map(|x| x.abs()).fold(0.0, f64::max);
-                let s = &mut part.stats;
-                s.episodes += 1;
-                s.return_sum += returns[i];
-                s.final_error_sum += worst;
-                s.successes += usize::from(!out.blew_up && worst <= cfg.run.success_tolerance_deg);
-                s.blowups += usize::from(out.blew_up);
-                returns[i] = 0.0;
-                let t2 = Instant::now();
-                env.reset(&mut rng)
-                    .map_err(|e| TrainError::Sim(e.to_string()))?;
-                part.stats.physics_s += t2.elapsed().as_secs_f64();
-            }
-            part.transitions.bootstrap.push(boot);
-        }
+        part.stats.wall_s = start.elapsed().as_secs_f64();
+        Ok(part)
     }
-    for (i, env) in envs.iter_mut().enumerate() {
-        env.observe(&mut obs[i * obs_dim..(i + 1) * obs_dim]);
-    }
-    part.transitions.last_values = ppo
-        .values(&obs, n)
-        .map_err(|e| TrainError::Ppo(e.to_string()))?;
-    part.stats.wall_s = start.elapsed().as_secs_f64();
-    Ok(part)
 }
