@@ -320,8 +320,6 @@ fn run_group(
 struct Group {
     rng: ChaCha8Rng,
     envs: Vec<MdpEnv>,
-    /// When the group was started (its part's wall time counts from here).
-    start: Instant,
 }
 
 impl Group {
@@ -334,13 +332,12 @@ impl Group {
         seed: u64,
         n: usize,
     ) -> Result<Group, TrainError> {
-        let start = Instant::now();
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let envs = (0..n)
             .map(|_| MdpEnv::new(robot, scenario, &cfg.task, &cfg.reward, &mut rng))
             .collect::<Result<_, _>>()
             .map_err(|e| TrainError::Sim(e.to_string()))?;
-        Ok(Group { rng, envs, start })
+        Ok(Group { rng, envs })
     }
 
     /// Solver iterations per control step of the first episodes, summed: what a
@@ -355,13 +352,11 @@ impl Group {
             .sum()
     }
 
-    /// Steps the group for one update's `steps_per_env` steps with batched inference.
+    /// Steps the group for one update's `steps_per_env` steps with batched inference
+    /// (the part's `wall_s` is the stepping alone, not the wait in a queue).
     fn play(self, ppo: &Ppo, cfg: &TrainConfig) -> Result<RolloutPart, TrainError> {
-        let Group {
-            mut rng,
-            mut envs,
-            start,
-        } = self;
+        let start = Instant::now();
+        let Group { mut rng, mut envs } = self;
         let n = envs.len();
         let steps = cfg.steps_per_env();
         let obs_dim = cfg.task.observation().len();
