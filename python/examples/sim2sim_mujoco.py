@@ -116,6 +116,7 @@ def fly(flight: astrodog.Flight, session: ort.InferenceSession, urdf: Path, inte
     # the free joint's angular velocity is in the trunk's frame, as the scenario's rate
     data.qvel[3:6] = sc["initial_body_rate_radps"]
     data.ctrl[:] = sc["initial_joints"]
+    commanded = list(sc["initial_joints"])
     mujoco.mj_forward(model, data)
 
     previous = np.zeros(12, np.float32)
@@ -173,7 +174,7 @@ def fly(flight: astrodog.Flight, session: ort.InferenceSession, urdf: Path, inte
             )
             (action,) = session.run(["action"], {"obs": obs[None].astype(np.float32)})
             previous = np.clip(action[0], -1.0, 1.0).astype(np.float32)
-            data.ctrl[:] = flight.targets(previous.tolist())
+            commanded = flight.targets(previous.tolist())
         elif (
             held := flight.hold_targets(
                 step,
@@ -183,7 +184,9 @@ def fly(flight: astrodog.Flight, session: ort.InferenceSession, urdf: Path, inte
                 data.qvel[3:6].tolist(),
             )
         ) is not None:
-            data.ctrl[:] = held
+            commanded = held
+        # the policy's command filter, if its file has one, as astrodog drives it
+        data.ctrl[:] = flight.drive(step, commanded)
         for _ in range(substeps):
             mujoco.mj_step(model, data)
             clamp_joint_speeds(model, data, vadr, limit, M)

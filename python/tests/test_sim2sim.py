@@ -143,3 +143,29 @@ def test_an_early_handover_starts_the_hold_at_a_decision_from_which_the_trunk_la
     assert not flight.decides(2 * dec, q, still, level, [0.0, 0.0, 0.0])
     assert flight.hold_targets(2 * dec, q, still, level, [0.0, 0.0, 0.0]) is not None
     assert not flight.decides(3 * dec, q, still, level, [0.0, 0.0, 0.0])
+
+
+def test_the_command_filter_drives_as_astrodog_drives_and_gives_way_to_the_hold(tmp_path):
+    pitch, scenario = ROOT / "policies/pitch.safetensors", ROOT / "tests/scenarios/pitch.toml"
+    plain = astrodog.Flight(scenario, with_hold(pitch, tmp_path / "plain.safetensors", 2.0, "nominal"))
+    smooth = astrodog.Flight(
+        scenario, with_hold(pitch, tmp_path / "smooth.safetensors", 2.0, "nominal", action_filter_s="0.04")
+    )
+    assert plain.action_filter_s == 0.0 and smooth.action_filter_s == 0.04
+    sc = smooth.scenario
+    q0 = np.array(sc["initial_joints"])
+    commanded = (q0 + 0.3).tolist()
+    gain = 1.0 - np.exp(-1.0 / (0.04 * sc["control_hz"]))
+    # without a filter the drive takes the commanded targets as they are
+    assert plain.drive(0, commanded) == commanded
+    # with it, a step command is closed by the same share every control step
+    first = np.array(smooth.drive(0, commanded))
+    second = np.array(smooth.drive(1, commanded))
+    assert np.allclose(first, q0 + gain * 0.3)
+    assert np.allclose(second, q0 + (1.0 - (1.0 - gain) ** 2) * 0.3)
+    # from the hold's start on, the hold's targets act at once
+    start = sc["steps"] - int(2.0 * sc["control_hz"])
+    held = q0.tolist()
+    assert smooth.drive(start, held) == held
+    with pytest.raises(ValueError, match="12 values"):
+        smooth.drive(start + 1, [0.0] * 3)

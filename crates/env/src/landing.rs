@@ -548,6 +548,7 @@ mod tests {
             seconds: hold_s,
             pose: crate::stepper::HoldPose::Steer,
             handover_deg: 0.0,
+            filter_s: 0.0,
         });
         let n = (sc.duration_s * sc.control_hz).round() as usize;
         let last = (STILL_S * sc.control_hz) as usize;

@@ -25,7 +25,8 @@ pub use runner::{
     LANDING_MAX_JOINT_SPEED_RMS, LANDING_WINDOW_S,
 };
 pub use stepper::{
-    aim_at, decides_at, hold_start, steers_at, Aim, Hold, HoldPose, Sensed, Stepper, FEET,
+    aim_at, decides_at, hold_start, steers_at, Aim, CommandFilter, Hold, HoldPose, Sensed, Stepper,
+    FEET,
 };
 pub use takeoff::{HopMeter, HopSummary, Takeoff};
 pub use touchdown::{CompliantLanding, TouchdownMeter, TouchdownSummary};

@@ -364,6 +364,13 @@ pub struct TaskConfig {
     /// (meant for `"drift"`, whose aim is right at any time; [`Hold::handover_deg`]).
     #[serde(default)]
     pub hold_handover_deg: f64,
+    /// The flight policy's command filter (s, 0 by default: none): its targets reach
+    /// the drive through a first-order low-pass filter of this time constant
+    /// ([`Hold::filter_s`]), which smooths the steps between decisions that would
+    /// otherwise cost work. The policy file records it, and every command filters the
+    /// same way.
+    #[serde(default)]
+    pub action_filter_s: f64,
 }
 
 impl TaskConfig {
@@ -373,6 +380,7 @@ impl TaskConfig {
             seconds: self.hold_last_s,
             pose: self.hold_pose,
             handover_deg: self.hold_handover_deg,
+            filter_s: self.action_filter_s,
         }
     }
 }
@@ -640,6 +648,12 @@ impl TaskConfig {
             return bad(format!(
                 "hold_handover_deg = {} must be in [0, 180]",
                 self.hold_handover_deg
+            ));
+        }
+        if !(self.action_filter_s.is_finite() && (0.0..=10.0).contains(&self.action_filter_s)) {
+            return bad(format!(
+                "action_filter_s = {} must be in [0, 10]",
+                self.action_filter_s
             ));
         }
         if self.hold_handover_deg > 0.0 && !(self.hold_pose.steers() && self.hold_last_s > 0.0) {
@@ -1064,6 +1078,7 @@ mod tests {
             hold_last_s: 0.0,
             hold_pose: HoldPose::Last,
             hold_handover_deg: 0.0,
+            action_filter_s: 0.0,
         };
         (sc, task)
     }
@@ -1188,6 +1203,14 @@ mod tests {
             };
             let err = bad.validate(Path::new(".")).unwrap_err().to_string();
             assert!(err.contains("hold_handover_deg"), "{err}");
+        }
+        for s in [-0.01, f64::NAN, f64::INFINITY, 11.0] {
+            let bad = TaskConfig {
+                action_filter_s: s,
+                ..plain.clone()
+            };
+            let err = bad.validate(Path::new(".")).unwrap_err().to_string();
+            assert!(err.contains("action_filter_s"), "{err}");
         }
         let unsteered = TaskConfig {
             hold_last_s: 1.0,

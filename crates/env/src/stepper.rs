@@ -148,6 +148,49 @@ pub struct Hold {
     /// ([`Steering::hands_over`]), so that the steering law, not the policy, rides the
     /// rest of the flight.
     pub handover_deg: f64,
+    /// The flight controller's command filter (s; 0: none): its targets reach the drive
+    /// through a first-order low-pass filter of this time constant, updated every
+    /// control step, as a smoothing stage in front of the motors. It acts on the
+    /// flight controller's decisions alone (not on a hop's push-off, the landing law
+    /// or the hold's targets; at the hold the drive takes the hold's targets at once).
+    pub filter_s: f64,
+}
+
+/// The command filter of [`Hold::filter_s`]: a first-order low-pass filter between a
+/// flight controller's targets and the drive, one update per control step. Every
+/// stepping loop, astrodog's and another simulator's, filters by this.
+#[derive(Clone, Debug)]
+pub struct CommandFilter {
+    /// The share of the gap to the command closed per control step (1: no filter).
+    gain: f64,
+    state: [f64; NUM_JOINTS],
+}
+
+impl CommandFilter {
+    /// A filter of time constant `filter_s` (s; 0: none) at `control_hz`, starting
+    /// from the targets `start`.
+    pub fn new(filter_s: f64, control_hz: f64, start: [f64; NUM_JOINTS]) -> Self {
+        let gain = if filter_s > 0.0 {
+            1.0 - (-1.0 / (filter_s * control_hz)).exp()
+        } else {
+            1.0
+        };
+        Self { gain, state: start }
+    }
+
+    /// The targets the drive acts on this control step for the `commanded` ones:
+    /// filtered when `on`, else the commanded targets themselves, from which the
+    /// filter goes on.
+    pub fn drive(&mut self, commanded: &[f64; NUM_JOINTS], on: bool) -> [f64; NUM_JOINTS] {
+        if on && self.gain < 1.0 {
+            for (f, c) in self.state.iter_mut().zip(commanded) {
+                *f += self.gain * (c - *f);
+            }
+        } else {
+            self.state = *commanded;
+        }
+        self.state
+    }
 }
 
 impl Hold {
@@ -251,6 +294,8 @@ pub struct Stepper {
     in_flight: VecDeque<[f64; NUM_JOINTS]>,
     /// The targets the drive acts on now.
     applied: [f64; NUM_JOINTS],
+    /// The flight controller's command filter ([`Hold::filter_s`]).
+    filter: CommandFilter,
     /// The latest decision (held until the next).
     decided: [f64; NUM_JOINTS],
     /// Summed squared change of the latest decision against the one before (rad^2).
@@ -336,6 +381,7 @@ impl Stepper {
             tick: 0,
             in_flight: VecDeque::new(),
             applied: q0,
+            filter: CommandFilter::new(0.0, scenario.control_hz, q0),
             decided: q0,
             action_change: 0.0,
             sensed: None,
@@ -365,6 +411,7 @@ impl Stepper {
     /// made and the drive holds `hold.pose` (0 s: no hold).
     pub fn holding(mut self, hold: Hold) -> Self {
         self.hold = hold;
+        self.filter = CommandFilter::new(hold.filter_s, self.scenario.control_hz, self.applied);
         self.plan_hold();
         self
     }
@@ -607,7 +654,8 @@ impl Stepper {
         } else {
             0.0
         };
-        self.sim.step(&self.applied)?;
+        let drive = self.filter_command(flying);
+        self.sim.step(&drive)?;
         self.tick += 1;
         self.hand_over_early();
         if self.hold.pose == HoldPose::Drift {
@@ -628,6 +676,15 @@ impl Stepper {
             feet_under,
             action_change: change,
         }))
+    }
+
+    /// The targets the drive acts on this control step: the applied targets through the
+    /// command filter ([`Hold::filter_s`]) while the flight controller decides (in the
+    /// flight, after a hop's push-off, before the hold), else the applied targets, which
+    /// the filter then starts from.
+    fn filter_command(&mut self, flying: bool) -> [f64; NUM_JOINTS] {
+        let on = flying && self.takeoff.is_none() && self.tick < self.hold_from;
+        self.filter.drive(&self.applied, on)
     }
 
     /// Starts the steered hold now, at a decision due before it, if the hold hands over
@@ -766,6 +823,46 @@ mod tests {
     }
 
     #[test]
+    fn the_command_filter_smooths_the_decisions_and_gives_way_to_the_hold() {
+        // 0.2 s at 240 Hz: 48 steps; the hold (nominal pose) starts at step 24
+        let hold = |filter_s| Hold {
+            seconds: 0.1,
+            pose: HoldPose::Nominal,
+            handover_deg: 0.0,
+            filter_s,
+        };
+        let (mut plain, mut smooth) = (
+            stepper("", 1).holding(hold(0.0)),
+            stepper("", 1).holding(hold(0.04)),
+        );
+        // the filter starts from the targets in force at the start
+        let q0 = *smooth.applied_targets();
+        let a = 1.0 - (-1.0_f64 / (0.04 * 240.0)).exp();
+        let (mut c1, mut c2) = (counter(), counter());
+        let mut filtered = q0;
+        for step in 0..48 {
+            plain.control_step(&mut c1).unwrap();
+            smooth.control_step(&mut c2).unwrap();
+            // the same decisions in force; the drive of the filtered one lags them
+            assert_eq!(plain.applied_targets(), smooth.applied_targets());
+            let drive = smooth.sim().frame().targets;
+            if step < 24 {
+                for (f, t) in filtered.iter_mut().zip(smooth.applied_targets()) {
+                    *f += a * (t - *f);
+                }
+                for (d, f) in drive.iter().zip(&filtered) {
+                    assert!((d - f).abs() < 1e-12, "step {step}: {d} against {f}");
+                }
+                assert_ne!(drive, plain.sim().frame().targets, "step {step}");
+            } else {
+                // the hold's targets act at once
+                assert_eq!(drive, Robot::a1().nominal_pose(), "step {step}");
+                assert_eq!(drive, plain.sim().frame().targets);
+            }
+        }
+    }
+
+    #[test]
     fn the_landing_hold_asks_for_no_decision_in_the_last_seconds() {
         // 0.2 s at 240 Hz: 48 steps; a hold of 0.1 s starts at step 24, so with
         // decisions every 5 steps the last is at step 20 and its targets hold to the end
@@ -773,6 +870,7 @@ mod tests {
             seconds: 0.1,
             pose: HoldPose::Last,
             handover_deg: 0.0,
+            filter_s: 0.0,
         });
         let mut c = counter();
         let mut applied = vec![];
@@ -803,6 +901,7 @@ mod tests {
                     seconds: 0.1,
                     pose: HoldPose::Nominal,
                     handover_deg: 0.0,
+                    filter_s: 0.0,
                 }
             }
         }
@@ -834,6 +933,7 @@ mod tests {
             seconds: 0.25,
             pose,
             handover_deg: 0.0,
+            filter_s: 0.0,
         };
         let mut aimed = Stepper::new(
             sc.build_sim(&robot, None).unwrap(),
@@ -897,6 +997,7 @@ mod tests {
                 seconds: 0.5,
                 pose,
                 handover_deg: 0.0,
+                filter_s: 0.0,
             })
         };
         let (mut drifting, mut steered) = (stepper(HoldPose::Drift), stepper(HoldPose::Steer));
@@ -1063,6 +1164,7 @@ mod tests {
                 seconds: 0.5,
                 pose: HoldPose::Drift,
                 handover_deg: 5.0,
+                filter_s: 0.0,
             });
             let mut c = counter();
             c.base = Robot::a1().nominal_pose().map(|q| q - 0.01);

@@ -1014,6 +1014,8 @@ pub struct Flight {
     steering: Option<astrodog_env::landing::Steering>,
     /// The policy's landing hold.
     hold: astrodog_env::Hold,
+    /// The policy's command filter (`action_filter_s` in its file).
+    filter: astrodog_env::CommandFilter,
 }
 
 fn quat(q: &[f64]) -> PyResult<nalgebra::UnitQuaternion<f64>> {
@@ -1088,7 +1090,13 @@ impl Flight {
         let sc = Scenario::from_file(&scenario).map_err(err)?;
         let c = astrodog_train::PolicyController::load(&policy, &robot, &sc).map_err(err)?;
         let hold_from = astrodog_env::hold_start(sc.num_steps(), sc.control_hz, c.hold().seconds);
+        let filter = astrodog_env::CommandFilter::new(
+            c.hold().filter_s,
+            sc.control_hz,
+            sc.initial_joints(&robot).map_err(err)?,
+        );
         Ok(Self {
+            filter,
             goal: sc.goal(),
             spec: c.observation_spec(),
             decimation: c.decimation(),
@@ -1276,6 +1284,27 @@ impl Flight {
         self.spec
             .write(&sensed, &self.goal, &previous_action, &mut out);
         Ok(PyArray1::from_vec(py, out))
+    }
+
+    /// The joint targets (rad) the drive acts on at control step `step`, for the
+    /// targets in force (`commanded`: the last decision's, or the hold's): through the
+    /// policy's command filter (`action_filter_s` in its file, a first-order low-pass
+    /// filter updated every control step) before the landing hold, the commanded ones
+    /// from the hold on and for a policy without a filter, as astrodog's own stepper
+    /// drives them. Call it once per control step, in order, from step 0.
+    fn drive(&mut self, step: usize, commanded: Vec<f64>) -> PyResult<Vec<f64>> {
+        let c = joints(&commanded, "commanded")?;
+        if !c.iter().all(|v| v.is_finite()) {
+            return Err(PyValueError::new_err("commanded targets must be finite"));
+        }
+        Ok(self.filter.drive(&c, step < self.hold_from).to_vec())
+    }
+
+    /// The policy's command filter's time constant (s; 0: none), `action_filter_s` in
+    /// its file.
+    #[getter]
+    fn action_filter_s(&self) -> f64 {
+        self.hold.filter_s
     }
 
     /// Joint targets (rad) of a normalised action (clipped to [-1, 1]).

@@ -313,6 +313,7 @@ impl Checked {
             })?,
         };
         let handover_deg = non_negative("hold_handover_deg")?;
+        let filter_s = non_negative("action_filter_s")?;
         let planar = match meta.get("planar").map(String::as_str) {
             None => None,
             Some("true") => Some(true),
@@ -334,6 +335,7 @@ impl Checked {
                 seconds: hold_last_s,
                 pose: hold_pose,
                 handover_deg,
+                filter_s,
             },
             planar,
         })

@@ -235,6 +235,12 @@ pub fn policy_metadata(
             meta.insert(key.into(), "true".into());
         }
     }
+    if cfg.task.action_filter_s > 0.0 {
+        meta.insert(
+            "action_filter_s".into(),
+            cfg.task.action_filter_s.to_string(),
+        );
+    }
     if cfg.task.hold_last_s > 0.0 {
         meta.insert("hold_last_s".into(), cfg.task.hold_last_s.to_string());
         meta.insert("hold_pose".into(), cfg.task.hold_pose.name().into());

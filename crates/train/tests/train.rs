@@ -216,7 +216,8 @@ fn a_policy_trained_with_a_landing_hold_holds_the_nominal_pose_in_every_command(
     let cfg = tiny_config(&dir, "");
     let text = std::fs::read_to_string(&cfg).unwrap().replace(
         "[ppo]",
-        "decimation = 4\nobserve_time_left = true\nhold_last_s = 0.5\nhold_pose = \"nominal\"\n\n[ppo]",
+        "decimation = 4\nobserve_time_left = true\nhold_last_s = 0.5\nhold_pose = \"nominal\"\n\
+         action_filter_s = 0.05\n\n[ppo]",
     );
     std::fs::write(&cfg, &text).unwrap();
     let out = dir.join("run");
@@ -230,9 +231,10 @@ fn a_policy_trained_with_a_landing_hold_holds_the_nominal_pose_in_every_command(
         (
             meta["hold_last_s"].as_str(),
             meta["hold_pose"].as_str(),
-            meta["observe_time_left"].as_str()
+            meta["observe_time_left"].as_str(),
+            meta["action_filter_s"].as_str()
         ),
-        ("0.5", "nominal", "true")
+        ("0.5", "nominal", "true", "0.05")
     );
     let sim = sc.build_sim(&robot, None).unwrap();
     let mut ep = astrodog_env::Episode::new(sim, sc.clone());
@@ -250,6 +252,13 @@ fn a_policy_trained_with_a_landing_hold_holds_the_nominal_pose_in_every_command(
     assert!(
         sink.0[1..=from].iter().any(|t| *t != nominal),
         "the policy acts before it"
+    );
+    // through the command filter the drive's targets move at every step between the
+    // decisions (every 4th), not in steps
+    let t = &sink.0[1..=from];
+    assert!(
+        (5..t.len()).any(|i| i % 4 != 0 && t[i] != t[i - 1]),
+        "the filter smooths the decisions"
     );
     // a file whose hold is not understood is refused, naming the key
     let bytes = std::fs::read(&policy).unwrap();
