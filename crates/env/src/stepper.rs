@@ -135,7 +135,8 @@ impl HoldPose {
 }
 
 /// The landing hold: in the episode's last `seconds` no new decision is made and the
-/// drive holds `pose`. The default, 0 s, is no hold.
+/// drive holds `pose`. The default, 0 s, is no hold. It also carries the flight
+/// controller's command filter (`filter_s`), which the policy file records beside it.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Hold {
     /// How long before the scenario's end the hold starts (s).
