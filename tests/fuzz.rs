@@ -295,12 +295,40 @@ proptest! {
             "policy.actor_layers", "policy.activation", "policy.obs_clip", "policy.obs_epsilon",
             "policy.obs_normalization", "attitude_encoding", "control_hz", "decimation",
             "planar", "joint_names", "joint_ranges", "format", "checksum",
-            "observe_time_left", "hold_last_s", "hold_pose",
+            "observe_time_left", "hold_last_s", "hold_pose", "hold_handover_deg",
+            "action_filter_s",
         ]),
         value in prop_oneof![odd_value(), ".{0,16}", Just("27,0,12".to_string()), Just("27,128,128,128,12,1".to_string())],
     ) {
         let bytes = with_metadata(&read("policies/pitch.safetensors"), key, &value);
         check_policy(&bytes, &format!("meta-{}", rand_name(&[Edit::Number(0, format!("{key}{value}"))])))?;
+    }
+}
+
+#[test]
+fn a_policy_files_command_filter_is_held_to_the_configs_bounds() {
+    let sc = Scenario::from_file(repo("tests/scenarios/pitch.toml")).unwrap();
+    let dir = scratch("filter");
+    let load = |value: &str| {
+        let file = dir.join(format!("filter-{value}.safetensors"));
+        std::fs::write(
+            &file,
+            with_metadata(
+                &read("policies/pitch.safetensors"),
+                "action_filter_s",
+                value,
+            ),
+        )
+        .unwrap();
+        PolicyController::load(&file, robot(), &sc)
+            .map(|c| astrodog_env::Controller::hold(&c).filter_s)
+    };
+    assert_eq!(load("0.04").unwrap(), 0.04);
+    assert_eq!(load("10").unwrap(), astrodog_env::CommandFilter::MAX_S);
+    for bad in ["10.5", "1e9", "-0.01", "NaN", "inf"] {
+        let err = load(bad).err().map(|e| e.to_string()).unwrap_or_default();
+        assert!(err.contains("action_filter_s"), "{bad}: {err:?}");
+        assert!(!err.contains('\n'), "{err}");
     }
 }
 

@@ -12,7 +12,7 @@ use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::reward::{RewardConfig, RewardTerms};
-use crate::stepper::{Hold, HoldPose, Sensed, Stepper};
+use crate::stepper::{CommandFilter, Hold, HoldPose, Sensed, Stepper};
 
 /// How the observation encodes the trunk attitude (relative to the target).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -650,10 +650,11 @@ impl TaskConfig {
                 self.hold_handover_deg
             ));
         }
-        if !(self.action_filter_s.is_finite() && (0.0..=10.0).contains(&self.action_filter_s)) {
+        if !CommandFilter::valid(self.action_filter_s) {
             return bad(format!(
-                "action_filter_s = {} must be in [0, 10]",
-                self.action_filter_s
+                "action_filter_s = {} must be in [0, {}]",
+                self.action_filter_s,
+                CommandFilter::MAX_S
             ));
         }
         if self.hold_handover_deg > 0.0 && !(self.hold_pose.steers() && self.hold_last_s > 0.0) {

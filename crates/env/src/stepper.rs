@@ -168,6 +168,16 @@ pub struct CommandFilter {
 }
 
 impl CommandFilter {
+    /// The longest time constant a training config or a policy file may give (s): a
+    /// filter slower than this leaves the legs all but still for a whole maneuver.
+    pub const MAX_S: f64 = 10.0;
+
+    /// Whether `filter_s` is a time constant a config or a policy file may give:
+    /// finite, in [0, [`Self::MAX_S`]].
+    pub fn valid(filter_s: f64) -> bool {
+        filter_s.is_finite() && (0.0..=Self::MAX_S).contains(&filter_s)
+    }
+
     /// A filter of time constant `filter_s` (s; 0: none) at `control_hz`, starting
     /// from the targets `start`.
     pub fn new(filter_s: f64, control_hz: f64, start: [f64; NUM_JOINTS]) -> Self {

@@ -4,8 +4,8 @@
 use std::path::Path;
 
 use astrodog_env::{
-    action_to_targets, AttitudeEncoding, CompliantLanding, Controller, Hold, HoldPose,
-    ObservationSpec, ScriptController, Sensed, ZeroPolicy,
+    action_to_targets, AttitudeEncoding, CommandFilter, CompliantLanding, Controller, Hold,
+    HoldPose, ObservationSpec, ScriptController, Sensed, ZeroPolicy,
 };
 use astrodog_ppo::Policy;
 use astrodog_sim::{attitude::Goal, Robot, Scenario, Script, JOINT_NAMES, NUM_JOINTS};
@@ -314,6 +314,12 @@ impl Checked {
         };
         let handover_deg = non_negative("hold_handover_deg")?;
         let filter_s = non_negative("action_filter_s")?;
+        if !CommandFilter::valid(filter_s) {
+            return Err(TrainError::Policy(format!(
+                "policy {shown}: action_filter_s {filter_s} is over {} s",
+                CommandFilter::MAX_S
+            )));
+        }
         let planar = match meta.get("planar").map(String::as_str) {
             None => None,
             Some("true") => Some(true),
