@@ -306,28 +306,39 @@ proptest! {
 }
 
 #[test]
-fn a_policy_files_command_filter_is_held_to_the_configs_bounds() {
+fn a_policy_files_command_filter_and_handover_are_held_to_the_configs_bounds() {
     let sc = Scenario::from_file(repo("tests/scenarios/pitch.toml")).unwrap();
     let dir = scratch("filter");
-    let load = |value: &str| {
-        let file = dir.join(format!("filter-{value}.safetensors"));
+    let load = |key: &str, value: &str| {
+        let file = dir.join(format!("{key}-{value}.safetensors"));
         std::fs::write(
             &file,
-            with_metadata(
-                &read("policies/pitch.safetensors"),
-                "action_filter_s",
-                value,
-            ),
+            with_metadata(&read("policies/pitch.safetensors"), key, value),
         )
         .unwrap();
-        PolicyController::load(&file, robot(), &sc)
-            .map(|c| astrodog_env::Controller::hold(&c).filter_s)
+        PolicyController::load(&file, robot(), &sc).map(|c| astrodog_env::Controller::hold(&c))
     };
-    assert_eq!(load("0.04").unwrap(), 0.04);
-    assert_eq!(load("10").unwrap(), astrodog_env::CommandFilter::MAX_S);
-    for bad in ["10.5", "1e9", "-0.01", "NaN", "inf"] {
-        let err = load(bad).err().map(|e| e.to_string()).unwrap_or_default();
-        assert!(err.contains("action_filter_s"), "{bad}: {err:?}");
+    let filter = |v: &str| load("action_filter_s", v).map(|h| h.filter_s);
+    assert_eq!(filter("0.04").unwrap(), 0.04);
+    assert_eq!(filter("10").unwrap(), astrodog_env::CommandFilter::MAX_S);
+    let handover = |v: &str| load("hold_handover_deg", v).map(|h| h.handover_deg);
+    assert_eq!(handover("12").unwrap(), 12.0);
+    assert_eq!(handover("180").unwrap(), 180.0);
+    for (key, bad) in [
+        ("action_filter_s", "10.5"),
+        ("action_filter_s", "1e9"),
+        ("action_filter_s", "-0.01"),
+        ("action_filter_s", "NaN"),
+        ("action_filter_s", "inf"),
+        ("hold_handover_deg", "180.5"),
+        ("hold_handover_deg", "-1"),
+        ("hold_handover_deg", "NaN"),
+    ] {
+        let err = load(key, bad)
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
+        assert!(err.contains(key), "{key} {bad}: {err:?}");
         assert!(!err.contains('\n'), "{err}");
     }
 }

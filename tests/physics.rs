@@ -2,7 +2,7 @@
 
 mod common;
 
-use astrodog_sim::{reference, Fidelity, SelfCollision, JOINT_NAMES};
+use astrodog_sim::{reference, Fidelity, SelfCollision, Sim, JOINT_NAMES};
 use common::*;
 use nalgebra::Vector3;
 
@@ -248,6 +248,38 @@ fn crossing_two_legs_reports_their_collision_by_link_name() {
     assert!(
         left_pairs > 50,
         "the crossing legs touch ({left_pairs} reports)"
+    );
+}
+
+#[test]
+fn link_distance_is_zero_at_a_reported_contact_and_clears_the_nominal_pose() {
+    let robot = robot();
+    let sc = scenario("zero_g");
+    let init = sc.initial_state(&robot).expect("initial state");
+    let mut sim = Sim::new(robot.clone(), sc.sim_config(None), &init).expect("sim builds");
+    let link = |n: &str| robot.link_index(n).expect(n);
+    // the clearance term's pairs sit farther apart than its 2 cm in the nominal pose (the
+    // front thighs 2.3 cm from the trunk)
+    for [a, b] in astrodog_env::CLEARANCE_PAIRS {
+        let d = sim.link_distance(link(a), link(b), 1.0);
+        assert!(d > 0.02 && d < 1.0, "{a}-{b}: {d} m in the nominal pose");
+        assert_eq!(sim.link_distance(link(a), link(b), 0.01), 0.01, "{a}-{b}");
+    }
+    let cross = script("cross_left_legs");
+    let mut touching = 0;
+    for i in 0..sc.num_steps() {
+        sim.step(&cross.targets(i as f64 / sc.control_hz, &init.joints))
+            .expect("step");
+        for c in sim.self_contacts() {
+            let d = sim.link_distance(c.links[0], c.links[1], 1.0);
+            // the step's deepest point may have come apart by its end, by a little
+            assert!(d < 0.005, "{:?} reported touching, {d} m apart", c.links);
+            touching += 1;
+        }
+    }
+    assert!(
+        touching > 50,
+        "the crossing legs touch ({touching} reports)"
     );
 }
 

@@ -19,7 +19,9 @@ pub use mdp::{
     action_to_targets, observe, uniform_rotation, AttitudeEncoding, AttitudeRange, MdpEnv,
     ObservationSpec, PerturbRanges, Range, StepOutcome, TaskConfig,
 };
-pub use reward::{attitude_error, RewardConfig, RewardInput, RewardState, RewardTerms};
+pub use reward::{
+    attitude_error, RewardConfig, RewardInput, RewardState, RewardTerms, CLEARANCE_PAIRS,
+};
 pub use runner::{
     run_episode, run_stepper, Episode, EpisodeMeter, EpisodeSummary, FrameSink, StepRecord,
     LANDING_MAX_JOINT_SPEED_RMS, LANDING_WINDOW_S,

@@ -643,8 +643,7 @@ impl TaskConfig {
                 self.hold_last_s
             ));
         }
-        if !(self.hold_handover_deg.is_finite() && (0.0..=180.0).contains(&self.hold_handover_deg))
-        {
+        if !Hold::valid_handover_deg(self.hold_handover_deg) {
             return bad(format!(
                 "hold_handover_deg = {} must be in [0, 180]",
                 self.hold_handover_deg

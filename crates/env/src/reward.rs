@@ -70,7 +70,45 @@ pub struct RewardConfig {
     /// a gated penalty). 0 (the default): off.
     #[serde(default)]
     pub landing_joint_speed: f64,
+    /// Not in the seed (0, off, by default): times the legs' approach to a strike, per
+    /// control step: the sum over the watched link pairs ([`CLEARANCE_PAIRS`]) of
+    /// `max(0, 1 - d / clearance_m)`, `d` the pair's distance (m). A negative weight
+    /// prices a leg's approach to the trunk or to another leg before the contact that
+    /// `self_collision` prices, so that the price grows as a strike nears. Reported in
+    /// the self-collision term.
+    #[serde(default)]
+    pub clearance: f64,
+    /// The distance (m) from which `clearance` counts (0.02 by default: the front
+    /// thighs sit 2.3 cm from the trunk in the nominal pose).
+    #[serde(default = "default_clearance_m")]
+    pub clearance_m: f64,
 }
+
+/// The link pairs whose distance the `clearance` term watches: the trunk against each
+/// leg's thigh, calf and foot, and on each side a foot against the other leg's thigh
+/// and calf (where the shipped policies' strikes are).
+pub const CLEARANCE_PAIRS: [[&str; 2]; 20] = [
+    ["trunk", "FL_thigh"],
+    ["trunk", "FL_calf"],
+    ["trunk", "FL_foot"],
+    ["trunk", "FR_thigh"],
+    ["trunk", "FR_calf"],
+    ["trunk", "FR_foot"],
+    ["trunk", "RL_thigh"],
+    ["trunk", "RL_calf"],
+    ["trunk", "RL_foot"],
+    ["trunk", "RR_thigh"],
+    ["trunk", "RR_calf"],
+    ["trunk", "RR_foot"],
+    ["FL_foot", "RL_thigh"],
+    ["FL_foot", "RL_calf"],
+    ["RL_foot", "FL_thigh"],
+    ["RL_foot", "FL_calf"],
+    ["FR_foot", "RR_thigh"],
+    ["FR_foot", "RR_calf"],
+    ["RR_foot", "FR_thigh"],
+    ["RR_foot", "FR_calf"],
+];
 
 impl Default for RewardConfig {
     fn default() -> Self {
@@ -88,12 +126,18 @@ impl Default for RewardConfig {
             landing_gate_deg: 0.0,
             landing_window_s: 0.0,
             landing_joint_speed: 0.0,
+            clearance: 0.0,
+            clearance_m: default_clearance_m(),
         }
     }
 }
 
 fn default_stillness_scale() -> f64 {
     1.0
+}
+
+fn default_clearance_m() -> f64 {
+    0.02
 }
 
 impl RewardConfig {
@@ -115,6 +159,8 @@ impl RewardConfig {
             self.landing_gate_deg,
             self.landing_window_s,
             self.landing_joint_speed,
+            self.clearance,
+            self.clearance_m,
         ];
         if !all.iter().all(|w| w.is_finite()) {
             return Err("reward: every weight must be finite".into());
@@ -127,6 +173,9 @@ impl RewardConfig {
         }
         if self.landing_window_s < 0.0 {
             return Err("reward: landing_window_s must be at least 0".into());
+        }
+        if self.clearance_m <= 0.0 {
+            return Err("reward: clearance_m must be positive".into());
         }
         Ok(())
     }
@@ -150,6 +199,9 @@ pub struct RewardInput<'a> {
     /// Summed squared change of the targets decided at this step (rad^2), 0 without a
     /// new decision.
     pub action_change: f64,
+    /// The summed approach of the watched link pairs, `sum max(0, 1 - d / clearance_m)`
+    /// (0 where the `clearance` term is off).
+    pub approach: f64,
 }
 
 /// Per-axis attitude error (rad) of a frame against a goal.
@@ -240,6 +292,7 @@ impl RewardState {
             qd,
             feet_under,
             action_change,
+            approach,
         } = *input;
         let e = self.reference().error(attitude);
         let attitude_terms = self.attitude_terms(&e);
@@ -247,7 +300,7 @@ impl RewardState {
             self.cfg.self_collision
         } else {
             0.0
-        };
+        } + self.cfg.clearance * approach;
         let mut reversals = 0;
         for (last, t) in self.last_sign.iter_mut().zip(tau) {
             let s = if *t > 0.0 {
@@ -339,6 +392,8 @@ impl RewardState {
             qd: &frame.qd,
             feet_under,
             action_change,
+            // a frame holds no distances: no clearance term
+            approach: 0.0,
         })
         .to_map()
     }
@@ -478,6 +533,46 @@ mod tests {
     }
 
     #[test]
+    fn the_clearance_term_prices_an_approach_in_the_self_collision_term() {
+        let cfg = RewardConfig {
+            self_collision: -0.5,
+            clearance: -0.2,
+            ..RewardConfig::default()
+        };
+        let mut r = RewardState::new(cfg.clone(), Goal::from_euler([0.0; 3], false));
+        let (q, tau) = (UnitQuaternion::identity(), [0.0; NUM_JOINTS]);
+        let mut term = |any_contact: bool, approach: f64| {
+            r.compute(&RewardInput {
+                attitude: &q,
+                time_left: 0.0,
+                any_contact,
+                tau: &tau,
+                qd: &tau,
+                feet_under: 0,
+                action_change: 0.0,
+                approach,
+            })
+            .self_collision
+        };
+        assert_eq!(term(false, 0.0), 0.0, "nothing near: no price");
+        assert!(
+            (term(false, 1.5) + 0.3).abs() < 1e-12,
+            "1.5 pairs' approach"
+        );
+        assert!(
+            (term(true, 1.0) + 0.7).abs() < 1e-12,
+            "a strike and its approach"
+        );
+        for bad in [0.0, -0.01, f64::NAN] {
+            let cfg = RewardConfig {
+                clearance_m: bad,
+                ..cfg.clone()
+            };
+            assert!(cfg.validate().is_err(), "clearance_m {bad}");
+        }
+    }
+
+    #[test]
     fn the_progress_term_rewards_turning_toward_the_target_and_telescopes() {
         let cfg = RewardConfig {
             progress: 2.0,
@@ -497,6 +592,7 @@ mod tests {
                 qd: tau,
                 feet_under: 0,
                 action_change: 0.0,
+                approach: 0.0,
             }
         }
         let mut sum = 0.0;
@@ -534,6 +630,7 @@ mod tests {
             qd: &qd,
             feet_under: 3,
             action_change: 0.5,
+            approach: 0.0,
         };
         let mut off = RewardState::new(RewardConfig::default(), Goal::from_euler([0.0; 3], false));
         assert_eq!(off.compute(&input).landing, 0.0);
@@ -553,6 +650,7 @@ mod tests {
             qd: &[0.0; NUM_JOINTS],
             feet_under: 4,
             action_change: 0.0,
+            approach: 0.0,
             ..input
         };
         assert!(
@@ -666,6 +764,7 @@ mod tests {
                 qd: &[v; NUM_JOINTS],
                 feet_under: 0,
                 action_change: 0.0,
+                approach: 0.0,
             })
             .landing
         };

@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::controller::Controller;
 use crate::landing::Steering;
-use crate::reward::{RewardConfig, RewardInput, RewardState, RewardTerms};
+use crate::reward::{RewardConfig, RewardInput, RewardState, RewardTerms, CLEARANCE_PAIRS};
 use crate::takeoff::Takeoff;
 use crate::touchdown::{predicted_touchdown_s, CompliantLanding};
 
@@ -205,6 +205,12 @@ impl CommandFilter {
 }
 
 impl Hold {
+    /// Whether `deg` is an early handover angle ([`Hold::handover_deg`]) a training
+    /// config or a policy file may give: finite, in [0, 180] deg.
+    pub fn valid_handover_deg(deg: f64) -> bool {
+        deg.is_finite() && (0.0..=180.0).contains(&deg)
+    }
+
     /// The steering law of this hold, when it steers ([`HoldPose::steers`]) and starts
     /// at all (`hold_from`, the control step it starts at, is not `usize::MAX`): the
     /// nominal `robot`'s, for `scenario`. Every stepping loop, astrodog's and another
@@ -318,6 +324,8 @@ pub struct Stepper {
     bias: UnitQuaternion<f64>,
     sensed: Option<(usize, Sensed)>,
     feet: Vec<usize>,
+    /// The link pairs the reward's `clearance` term watches (none where it is off).
+    clearance_pairs: Vec<[usize; 2]>,
     /// When the flight ends (s): the predicted touchdown on a scenario's ground, else
     /// the scenario's end.
     landing_s: f64,
@@ -353,6 +361,14 @@ impl Stepper {
         // the controllers know the nominal robot alone, not the scenario's model errors
         let model = sim.model();
         let feet = FEET.iter().filter_map(|n| model.link_index(n)).collect();
+        let clearance_pairs = if rs.config().clearance != 0.0 {
+            CLEARANCE_PAIRS
+                .iter()
+                .filter_map(|[a, b]| Some([model.link_index(a)?, model.link_index(b)?]))
+                .collect()
+        } else {
+            Vec::new()
+        };
         let plan = scenario.takeoff_plan(model).ok().flatten();
         let takeoff = plan
             .as_ref()
@@ -397,6 +413,7 @@ impl Stepper {
             action_change: 0.0,
             sensed: None,
             feet,
+            clearance_pairs,
             scenario,
             early: false,
         }
@@ -686,7 +703,18 @@ impl Stepper {
             qd: &self.sim.joint_velocities(),
             feet_under,
             action_change: change,
+            approach: self.approach(),
         }))
+    }
+
+    /// The watched link pairs' summed approach, `sum max(0, 1 - d / clearance_m)` (0
+    /// where the reward's `clearance` term is off).
+    fn approach(&self) -> f64 {
+        let within = self.reward.config().clearance_m;
+        self.clearance_pairs
+            .iter()
+            .map(|&[a, b]| 1.0 - self.sim.link_distance(a, b, within) / within)
+            .sum()
     }
 
     /// The targets the drive acts on this control step: the applied targets through the

@@ -329,6 +329,47 @@ impl Sim {
         &self.contacts
     }
 
+    /// The least distance (m) between links `a` and `b` (link indices; every collision
+    /// shape of each, at the links' poses now), at most `within_m`: `within_m` where
+    /// they are farther apart (or a link has no shape), 0 where they touch or overlap.
+    /// Whether the pair may collide at all is not asked: any two links can be measured.
+    pub fn link_distance(&self, a: usize, b: usize, within_m: f64) -> f64 {
+        let shapes = |link: usize| {
+            self.collider_link
+                .iter()
+                .filter(move |(_, &(owner, _))| owner == link)
+                .filter_map(|(&h, &(_, body))| {
+                    let (o, r) = self.collider_pose(h, body);
+                    let pose = RPose::from_parts(
+                        RVec::new(o.x as f32, o.y as f32, o.z as f32),
+                        RRot::from_xyzw(r.i as f32, r.j as f32, r.k as f32, r.w as f32),
+                    );
+                    self.colliders.get(h).map(|c| (pose, c.shape()))
+                })
+        };
+        let mut least = within_m;
+        for (pa, sa) in shapes(a) {
+            let box_a = sa.compute_local_aabb();
+            for (pb, sb) in shapes(b) {
+                // in a's frame, the gap between the two boxes bounds the distance from
+                // below: the exact query only for shapes that may be nearer than `least`
+                let rel = pa.inv_mul(&pb);
+                let box_b = sb.compute_aabb(&rel);
+                let gap = (box_a.mins - box_b.maxs)
+                    .max(box_b.mins - box_a.maxs)
+                    .max_element();
+                if gap as f64 >= least {
+                    continue;
+                }
+                // shapes without a distance query (none of a URDF's) count as far
+                if let Ok(d) = rapier3d::parry::query::distance(&RPose::IDENTITY, sa, &rel, sb) {
+                    least = least.min((d.distance as f64).max(0.0));
+                }
+            }
+        }
+        least
+    }
+
     /// Links touching the ground during the last control step (link indices,
     /// ascending; empty without a ground).
     pub fn ground_links(&self) -> &[usize] {

@@ -293,33 +293,25 @@ impl Checked {
                 TrainError::Policy(format!("policy {shown}: bad decimation {}", one_line(d)))
             })?,
         };
-        // an optional number of at least 0 (0 without it)
-        let non_negative = |key: &str| match meta.get(key) {
+        // an optional number (0 without it) that `ok` accepts
+        let optional = |key: &str, ok: fn(f64) -> bool| match meta.get(key) {
             None => Ok(0.0),
-            Some(h) => h
-                .parse::<f64>()
-                .ok()
-                .filter(|h| h.is_finite() && *h >= 0.0)
-                .ok_or_else(|| {
-                    TrainError::Policy(format!("policy {shown}: bad {key} {}", one_line(h)))
-                }),
+            Some(h) => h.parse::<f64>().ok().filter(|h| ok(*h)).ok_or_else(|| {
+                TrainError::Policy(format!("policy {shown}: bad {key} {}", one_line(h)))
+            }),
         };
+        let non_negative = |h: f64| h.is_finite() && h >= 0.0;
         // policies written before the landing hold existed decide to the end
-        let hold_last_s = non_negative("hold_last_s")?;
+        let hold_last_s = optional("hold_last_s", non_negative)?;
         let hold_pose = match meta.get("hold_pose") {
             None => HoldPose::Last,
             Some(p) => HoldPose::from_name(p).ok_or_else(|| {
                 TrainError::Policy(format!("policy {shown}: bad hold_pose {}", one_line(p)))
             })?,
         };
-        let handover_deg = non_negative("hold_handover_deg")?;
-        let filter_s = non_negative("action_filter_s")?;
-        if !CommandFilter::valid(filter_s) {
-            return Err(TrainError::Policy(format!(
-                "policy {shown}: action_filter_s {filter_s} is over {} s",
-                CommandFilter::MAX_S
-            )));
-        }
+        let handover_deg = optional("hold_handover_deg", Hold::valid_handover_deg)?;
+        // held to the training config's bound (0 to CommandFilter::MAX_S)
+        let filter_s = optional("action_filter_s", CommandFilter::valid)?;
         let planar = match meta.get("planar").map(String::as_str) {
             None => None,
             Some("true") => Some(true),
