@@ -208,6 +208,15 @@ fn nquat(q: RRot) -> UnitQuaternion<f64> {
     ))
 }
 
+/// rapier's pose of a position and rotation held in nalgebra's f64 (the inverse of
+/// [`nvec`] and [`nquat`]).
+fn rpose(o: &Vector3<f64>, r: &UnitQuaternion<f64>) -> RPose {
+    RPose::from_parts(
+        RVec::new(o.x as f32, o.y as f32, o.z as f32),
+        RRot::from_xyzw(r.i as f32, r.j as f32, r.k as f32, r.w as f32),
+    )
+}
+
 impl Sim {
     /// The robot this simulator simulates (with a scenario's model errors).
     pub fn robot(&self) -> &Robot {
@@ -340,17 +349,15 @@ impl Sim {
                 .filter(move |(_, &(owner, _))| owner == link)
                 .filter_map(|(&h, &(_, body))| {
                     let (o, r) = self.collider_pose(h, body);
-                    let pose = RPose::from_parts(
-                        RVec::new(o.x as f32, o.y as f32, o.z as f32),
-                        RRot::from_xyzw(r.i as f32, r.j as f32, r.k as f32, r.w as f32),
-                    );
-                    self.colliders.get(h).map(|c| (pose, c.shape()))
+                    self.colliders.get(h).map(|c| (rpose(&o, &r), c.shape()))
                 })
         };
+        // b's shapes and poses once, not once for every shape of a
+        let of_b: Vec<_> = shapes(b).collect();
         let mut least = within_m;
         for (pa, sa) in shapes(a) {
             let box_a = sa.compute_local_aabb();
-            for (pb, sb) in shapes(b) {
+            for &(pb, sb) in &of_b {
                 // in a's frame, the gap between the two boxes bounds the distance from
                 // below: the exact query only for shapes that may be nearer than `least`
                 let rel = pa.inv_mul(&pb);

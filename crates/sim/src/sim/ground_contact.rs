@@ -66,10 +66,7 @@ impl Sim {
         let (q, c0) = (g.plane_frame(), g.foot_of(centre));
         let groups = InteractionGroups::new(GROUND, Group::ALL, InteractionTestMode::And);
         let collider = ColliderBuilder::new(shape)
-            .position(RPose::from_parts(
-                RVec::new(c0.x as f32, c0.y as f32, c0.z as f32),
-                RRot::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32),
-            ))
+            .position(rpose(&c0, &q))
             .friction(g.friction as f32)
             .friction_combine_rule(CoefficientCombineRule::Max)
             .collision_groups(groups)
