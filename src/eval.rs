@@ -11,9 +11,14 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::Serialize;
 
-use astrodog_env::{run_episode, Episode, EpisodeSummary, PerturbRanges, RewardConfig};
+use astrodog_env::{
+    pair_frames, run_episode, Episode, EpisodeSummary, PairFrames, PerturbRanges, RewardConfig,
+};
 use astrodog_sim::{Fidelity, Perturbation, Robot, Scenario, Sim};
 use astrodog_train::{build_controller, plot, ControllerSpec};
+
+/// How many of the link pairs in contact the text report names.
+const STRIKE_PAIRS_SHOWN: usize = 5;
 
 /// The slowest first contact (m/s) whose rebound is reported as a fraction of it.
 const MIN_IMPACT_MPS: f64 = 1e-3;
@@ -109,6 +114,8 @@ struct Aggregate {
     mean_torque_rms_end: f64,
     /// Share of all frames with a self-collision.
     self_collision_frame_fraction: f64,
+    /// Which links struck, summed over the episodes, most frames first.
+    self_collision_pairs: Vec<PairFrames>,
     /// Over the episodes of scenarios with a ground (None without any): the share that
     /// landed (see `TouchdownSummary::landed`; an episode that never touched did not).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -334,6 +341,13 @@ fn aggregate(episodes: &[(&Scenario, &EpisodeSummary)]) -> Aggregate {
         median_joint_speed_rms_end: median(speeds.clone()),
         mean_torque_rms_end: episodes.iter().map(|e| e.1.torque_rms_end).sum::<f64>() / n,
         self_collision_frame_fraction: collisions as f64 / frames.max(1) as f64,
+        self_collision_pairs: {
+            let mut counts = std::collections::BTreeMap::new();
+            for p in episodes.iter().flat_map(|e| &e.1.self_collision_pairs) {
+                *counts.entry(p.links.clone()).or_insert(0) += p.frames;
+            }
+            pair_frames(&counts)
+        },
         landed_rate: (!grounded.is_empty()).then(|| landed as f64 / grounded.len() as f64),
         worst_rebound_fraction: (!touched.is_empty()).then(|| {
             touched
@@ -513,6 +527,34 @@ pub fn eval_cmd(args: EvalArgs, robot: Robot) -> Result<()> {
         a.median_joint_speed_rms_end,
         a.self_collision_frame_fraction * 100.0
     );
+    if !a.self_collision_pairs.is_empty() {
+        let total: usize = report.episodes.iter().map(|e| e.summary.steps + 1).sum();
+        let shown: Vec<String> = a
+            .self_collision_pairs
+            .iter()
+            .take(STRIKE_PAIRS_SHOWN)
+            .map(|p| {
+                format!(
+                    "{}-{} {:.2}%",
+                    p.links[0],
+                    p.links[1],
+                    p.frames as f64 / total.max(1) as f64 * 100.0
+                )
+            })
+            .collect();
+        println!(
+            "link pairs in contact (share of frames): {}{}",
+            shown.join(", "),
+            if a.self_collision_pairs.len() > STRIKE_PAIRS_SHOWN {
+                format!(
+                    ", {} pairs more",
+                    a.self_collision_pairs.len() - STRIKE_PAIRS_SHOWN
+                )
+            } else {
+                String::new()
+            }
+        );
+    }
     if let (Some(t), Some(early)) = (a.median_hold_start_s, a.early_handover_rate) {
         println!(
             "landing hold from {t:.2} s (median); handed over early in {:.1}%",

@@ -249,6 +249,25 @@ fn crossing_two_legs_reports_their_collision_by_link_name() {
         left_pairs > 50,
         "the crossing legs touch ({left_pairs} reports)"
     );
+    // an episode's summary names the pairs that struck and their frames, most first
+    let mut meter = astrodog_env::EpisodeMeter::for_frames(&sc, &robot);
+    let mut expected = std::collections::BTreeMap::new();
+    for f in &frames {
+        meter.add(f, 0.0);
+        for (a, b) in names(f) {
+            *expected.entry([a, b]).or_insert(0usize) += 1;
+        }
+    }
+    let pairs = meter.summary("cross_left_legs").self_collision_pairs;
+    assert_eq!(pairs.len(), expected.len(), "{pairs:?}");
+    for p in &pairs {
+        assert_eq!(Some(&p.frames), expected.get(&p.links), "{p:?}");
+    }
+    assert_eq!(pairs.iter().map(|p| p.frames).sum::<usize>(), left_pairs);
+    assert!(
+        pairs.windows(2).all(|w| w[0].frames >= w[1].frames),
+        "{pairs:?}"
+    );
 }
 
 #[test]

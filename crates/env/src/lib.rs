@@ -23,8 +23,8 @@ pub use reward::{
     attitude_error, RewardConfig, RewardInput, RewardState, RewardTerms, CLEARANCE_PAIRS,
 };
 pub use runner::{
-    run_episode, run_stepper, Episode, EpisodeMeter, EpisodeSummary, FrameSink, StepRecord,
-    LANDING_MAX_JOINT_SPEED_RMS, LANDING_WINDOW_S,
+    pair_frames, run_episode, run_stepper, Episode, EpisodeMeter, EpisodeSummary, FrameSink,
+    PairFrames, StepRecord, LANDING_MAX_JOINT_SPEED_RMS, LANDING_WINDOW_S,
 };
 pub use stepper::{
     aim_at, decides_at, hold_start, steers_at, Aim, CommandFilter, Hold, HoldPose, Sensed, Stepper,

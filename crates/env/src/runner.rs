@@ -60,6 +60,9 @@ pub struct EpisodeSummary {
     pub torque_rms_end: f64,
     /// Control steps with a self-collision in the last [`LANDING_WINDOW_S`].
     pub self_collision_steps_end: usize,
+    /// Which links struck: each pair in contact in any frame, with its frames, most
+    /// frames first (a frame counts once for each pair in contact in it).
+    pub self_collision_pairs: Vec<PairFrames>,
     /// Feet below the trunk's plane (trunk frame) at the end, of four.
     pub feet_under_trunk_end: usize,
     /// Ready to land: within the tolerance at the end, and over the last
@@ -82,6 +85,28 @@ pub struct EpisodeSummary {
     /// A hop's takeoff and flight against what was commanded (scenarios with a `[hop]`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub hop: Option<HopSummary>,
+}
+
+/// Two links in contact and in how many frames ([`EpisodeSummary::self_collision_pairs`]).
+#[derive(Clone, Debug, Serialize, PartialEq, Eq)]
+pub struct PairFrames {
+    /// The links' names, in the robot's link order.
+    pub links: [String; 2],
+    /// Frames in which they touch.
+    pub frames: usize,
+}
+
+/// Pair counts as [`PairFrames`], most frames first (ties in link order).
+pub fn pair_frames(counts: &BTreeMap<[String; 2], usize>) -> Vec<PairFrames> {
+    let mut out: Vec<PairFrames> = counts
+        .iter()
+        .map(|(links, &frames)| PairFrames {
+            links: links.clone(),
+            frames,
+        })
+        .collect();
+    out.sort_by(|a, b| b.frames.cmp(&a.frames));
+    out
 }
 
 /// Over how long the end of an episode is judged for landing (s).
@@ -183,6 +208,10 @@ pub struct EpisodeMeter {
     cross_max: f64,
     total_reward: f64,
     collision_steps: usize,
+    /// Frames in contact per link pair (link indices, smaller first).
+    pair_steps: BTreeMap<[usize; 2], usize>,
+    /// The links' names (the nominal model's, which the simulated robot shares).
+    link_names: Vec<String>,
     work: f64,
     window: (usize, f64, f64, usize),
     feet_under: usize,
@@ -227,6 +256,8 @@ impl EpisodeMeter {
             cross_max: 0.0,
             total_reward: 0.0,
             collision_steps: 0,
+            pair_steps: BTreeMap::new(),
+            link_names: robot.link_names(),
             work: 0.0,
             window: (0, 0.0, 0.0, 0),
             feet_under: 0,
@@ -254,6 +285,9 @@ impl EpisodeMeter {
         self.frames += 1;
         let colliding = !frame.self_collisions.is_empty();
         self.collision_steps += usize::from(colliding);
+        for c in &frame.self_collisions {
+            *self.pair_steps.entry(c.links).or_insert(0) += 1;
+        }
         if frame.t >= sc.duration_s - LANDING_WINDOW_S - 1e-9 {
             let w = &mut self.window;
             w.0 += 1;
@@ -293,6 +327,14 @@ impl EpisodeMeter {
         }
     }
 
+    /// A link's name (its index where a frame names a link the robot lacks).
+    fn link_name(&self, link: usize) -> String {
+        self.link_names
+            .get(link)
+            .cloned()
+            .unwrap_or_else(|| format!("link {link}"))
+    }
+
     /// The summary of the frames added, for the controller described.
     pub fn summary(&self, controller: &str) -> EpisodeSummary {
         let sc = &self.scenario;
@@ -330,6 +372,13 @@ impl EpisodeMeter {
             joint_speed_rms_end: joint_speed_rms,
             torque_rms_end: (torque_sq / n).sqrt(),
             self_collision_steps_end: window_collisions,
+            self_collision_pairs: pair_frames(
+                &self
+                    .pair_steps
+                    .iter()
+                    .map(|(&[a, b], &n)| ([self.link_name(a), self.link_name(b)], n))
+                    .collect(),
+            ),
             feet_under_trunk_end: self.feet_under,
             landing_ready,
             hold_start_s: None,
