@@ -278,10 +278,13 @@ fn link_distance_is_zero_at_a_reported_contact_and_clears_the_nominal_pose() {
     let mut sim = Sim::new(robot.clone(), sc.sim_config(None), &init).expect("sim builds");
     let link = |n: &str| robot.link_index(n).expect(n);
     // the clearance term's pairs sit farther apart than its 2 cm in the nominal pose (the
-    // front thighs 2.3 cm from the trunk)
+    // front thighs 2.3 cm from the trunk), the pairs with a foot farther than 5 cm
     for [a, b] in astrodog_env::CLEARANCE_PAIRS {
         let d = sim.link_distance(link(a), link(b), 1.0);
         assert!(d > 0.02 && d < 1.0, "{a}-{b}: {d} m in the nominal pose");
+        // and the pairs with a foot farther than 5 cm (room for a wider clearance_foot_m)
+        let foot = a.ends_with("_foot") || b.ends_with("_foot");
+        assert!(!foot || d > 0.05, "{a}-{b}: {d} m in the nominal pose");
         assert_eq!(sim.link_distance(link(a), link(b), 0.01), 0.01, "{a}-{b}");
     }
     let cross = script("cross_left_legs");

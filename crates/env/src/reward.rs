@@ -82,6 +82,12 @@ pub struct RewardConfig {
     /// thighs sit 2.3 cm from the trunk in the nominal pose).
     #[serde(default = "default_clearance_m")]
     pub clearance_m: f64,
+    /// The distance (m) from which `clearance` counts for the watched pairs with a foot
+    /// (`clearance_m` where not given): the feet sit 12 cm or more from every link they
+    /// are watched against in the nominal pose, and near a strike fastest, so a wider
+    /// margin warns them earlier without pricing the nominal pose.
+    #[serde(default)]
+    pub clearance_foot_m: Option<f64>,
 }
 
 /// The link pairs whose distance the `clearance` term watches: the trunk against each
@@ -128,6 +134,7 @@ impl Default for RewardConfig {
             landing_joint_speed: 0.0,
             clearance: 0.0,
             clearance_m: default_clearance_m(),
+            clearance_foot_m: None,
         }
     }
 }
@@ -161,6 +168,7 @@ impl RewardConfig {
             self.landing_joint_speed,
             self.clearance,
             self.clearance_m,
+            self.clearance_foot_m.unwrap_or(1.0),
         ];
         if !all.iter().all(|w| w.is_finite()) {
             return Err("reward: every weight must be finite".into());
@@ -177,7 +185,19 @@ impl RewardConfig {
         if self.clearance_m <= 0.0 {
             return Err("reward: clearance_m must be positive".into());
         }
+        if self.clearance_foot_m.is_some_and(|m| m <= 0.0) {
+            return Err("reward: clearance_foot_m must be positive".into());
+        }
         Ok(())
+    }
+
+    /// The distance (m) from which the `clearance` term counts for a watched pair of
+    /// links (by name): `clearance_foot_m` where one is a foot, else `clearance_m`.
+    pub fn clearance_margin_m(&self, pair: [&str; 2]) -> f64 {
+        match self.clearance_foot_m {
+            Some(m) if pair.iter().any(|l| l.ends_with("_foot")) => m,
+            _ => self.clearance_m,
+        }
     }
 }
 
@@ -569,6 +589,23 @@ mod tests {
                 ..cfg.clone()
             };
             assert!(cfg.validate().is_err(), "clearance_m {bad}");
+            let cfg = RewardConfig {
+                clearance_foot_m: Some(bad),
+                ..cfg.clone()
+            };
+            assert!(cfg.validate().is_err(), "clearance_foot_m {bad}");
+        }
+        // the feet's margin holds for every pair with a foot, the other for the rest
+        assert_eq!(cfg.clearance_margin_m(["trunk", "FL_foot"]), 0.02);
+        let cfg = RewardConfig {
+            clearance_foot_m: Some(0.05),
+            ..cfg
+        };
+        assert!(cfg.validate().is_ok());
+        for [a, b] in CLEARANCE_PAIRS {
+            let foot = a.ends_with("_foot") || b.ends_with("_foot");
+            let m = cfg.clearance_margin_m([a, b]);
+            assert_eq!(m, if foot { 0.05 } else { 0.02 }, "{a}-{b}");
         }
     }
 

@@ -324,8 +324,9 @@ pub struct Stepper {
     bias: UnitQuaternion<f64>,
     sensed: Option<(usize, Sensed)>,
     feet: Vec<usize>,
-    /// The link pairs the reward's `clearance` term watches (none where it is off).
-    clearance_pairs: Vec<[usize; 2]>,
+    /// The link pairs the reward's `clearance` term watches, each with the distance (m)
+    /// from which it counts (none where the term is off).
+    clearance_pairs: Vec<([usize; 2], f64)>,
     /// When the flight ends (s): the predicted touchdown on a scenario's ground, else
     /// the scenario's end.
     landing_s: f64,
@@ -364,7 +365,10 @@ impl Stepper {
         let clearance_pairs = if rs.config().clearance != 0.0 {
             CLEARANCE_PAIRS
                 .iter()
-                .filter_map(|[a, b]| Some([model.link_index(a)?, model.link_index(b)?]))
+                .filter_map(|&[a, b]| {
+                    let links = [model.link_index(a)?, model.link_index(b)?];
+                    Some((links, rs.config().clearance_margin_m([a, b])))
+                })
                 .collect()
         } else {
             Vec::new()
@@ -707,13 +711,13 @@ impl Stepper {
         }))
     }
 
-    /// The watched link pairs' summed approach, `sum max(0, 1 - d / clearance_m)` (0
-    /// where the reward's `clearance` term is off).
+    /// The watched link pairs' summed approach, `sum max(0, 1 - d / m)` with `m` each
+    /// pair's margin ([`RewardConfig::clearance_margin_m`]; 0 where the reward's
+    /// `clearance` term is off).
     fn approach(&self) -> f64 {
-        let within = self.reward.config().clearance_m;
         self.clearance_pairs
             .iter()
-            .map(|&[a, b]| 1.0 - self.sim.link_distance(a, b, within) / within)
+            .map(|&([a, b], within)| 1.0 - self.sim.link_distance(a, b, within) / within)
             .sum()
     }
 
