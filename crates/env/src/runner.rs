@@ -105,7 +105,7 @@ pub fn pair_frames(counts: &BTreeMap<[String; 2], usize>) -> Vec<PairFrames> {
             frames,
         })
         .collect();
-    out.sort_by(|a, b| b.frames.cmp(&a.frames));
+    out.sort_by_key(|p| std::cmp::Reverse(p.frames));
     out
 }
 
