@@ -96,7 +96,7 @@ pub struct PairFrames {
     pub frames: usize,
 }
 
-/// Pair counts as [`PairFrames`], most frames first (ties in link order).
+/// Pair counts as [`PairFrames`], most frames first (ties by name).
 pub fn pair_frames(counts: &BTreeMap<[String; 2], usize>) -> Vec<PairFrames> {
     let mut out: Vec<PairFrames> = counts
         .iter()
