@@ -83,7 +83,7 @@ pub struct RewardConfig {
     #[serde(default = "default_clearance_m")]
     pub clearance_m: f64,
     /// The distance (m) from which `clearance` counts for the watched pairs with a foot
-    /// (`clearance_m` where not given): the feet sit 12 cm or more from every link they
+    /// (`clearance_m` where not given): the feet sit more than 5 cm from every link they
     /// are watched against in the nominal pose, and near a strike fastest, so a wider
     /// margin warns them earlier without pricing the nominal pose.
     #[serde(default)]
