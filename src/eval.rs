@@ -112,6 +112,9 @@ struct Aggregate {
     median_joint_speed_rms_end: f64,
     /// Drive torque rms over the last second (N m), mean over episodes.
     mean_torque_rms_end: f64,
+    /// Frames over all the episodes (each episode's steps and its first frame): what
+    /// the self-collision shares divide by.
+    frames: usize,
     /// Share of all frames with a self-collision.
     self_collision_frame_fraction: f64,
     /// Which links struck, summed over the episodes, most frames first.
@@ -340,6 +343,7 @@ fn aggregate(episodes: &[(&Scenario, &EpisodeSummary)]) -> Aggregate {
         mean_joint_speed_rms_end: speeds.iter().sum::<f64>() / n,
         median_joint_speed_rms_end: median(speeds.clone()),
         mean_torque_rms_end: episodes.iter().map(|e| e.1.torque_rms_end).sum::<f64>() / n,
+        frames,
         self_collision_frame_fraction: collisions as f64 / frames.max(1) as f64,
         self_collision_pairs: {
             let mut counts = std::collections::BTreeMap::new();
@@ -528,7 +532,6 @@ pub fn eval_cmd(args: EvalArgs, robot: Robot) -> Result<()> {
         a.self_collision_frame_fraction * 100.0
     );
     if !a.self_collision_pairs.is_empty() {
-        let total: usize = report.episodes.iter().map(|e| e.summary.steps + 1).sum();
         let shown: Vec<String> = a
             .self_collision_pairs
             .iter()
@@ -538,7 +541,7 @@ pub fn eval_cmd(args: EvalArgs, robot: Robot) -> Result<()> {
                     "{}-{} {:.2}%",
                     p.links[0],
                     p.links[1],
-                    p.frames as f64 / total.max(1) as f64 * 100.0
+                    p.frames as f64 / a.frames.max(1) as f64 * 100.0
                 )
             })
             .collect();
