@@ -339,6 +339,8 @@ pub fn training(
     if let Some(s) = streams {
         loaded.config.run.streams = s;
     }
+    // the recipe's cost at its full weights, not at its first updates' ramped ones
+    loaded.config.reward = loaded.config.reward.at_training_step(u64::MAX);
     let cfg = &loaded.config;
     let obs_dim = cfg.task.observation().len();
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());

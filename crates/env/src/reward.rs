@@ -88,6 +88,12 @@ pub struct RewardConfig {
     /// margin warns them earlier without pricing the nominal pose.
     #[serde(default)]
     pub clearance_foot_m: Option<f64>,
+    /// In training alone (0, off, by default): the `clearance` weight rises linearly
+    /// from 0 at the run's first control step to its full value at this many, so that
+    /// the policy learns to right the hard starts before it learns to keep its legs
+    /// off the trunk. Every other command prices at the full weight.
+    #[serde(default)]
+    pub clearance_ramp_steps: u64,
 }
 
 /// The link pairs whose distance the `clearance` term watches: the trunk against each
@@ -135,6 +141,7 @@ impl Default for RewardConfig {
             clearance: 0.0,
             clearance_m: default_clearance_m(),
             clearance_foot_m: None,
+            clearance_ramp_steps: 0,
         }
     }
 }
@@ -189,6 +196,19 @@ impl RewardConfig {
             return Err("reward: clearance_foot_m must be positive".into());
         }
         Ok(())
+    }
+
+    /// The weights in force `steps` control steps into a training run: `clearance`
+    /// times `min(1, steps / clearance_ramp_steps)` while a ramp is set, the ramp then
+    /// spent (so that applying this twice changes nothing more), the rest as written.
+    pub fn at_training_step(&self, steps: u64) -> RewardConfig {
+        let mut cfg = self.clone();
+        if cfg.clearance_ramp_steps > 0 {
+            let k = (steps as f64 / cfg.clearance_ramp_steps as f64).min(1.0);
+            cfg.clearance *= k;
+            cfg.clearance_ramp_steps = 0;
+        }
+        cfg
     }
 
     /// The distance (m) from which the `clearance` term counts for a watched pair of
@@ -607,6 +627,31 @@ mod tests {
             let m = cfg.clearance_margin_m([a, b]);
             assert_eq!(m, if foot { 0.05 } else { 0.02 }, "{a}-{b}");
         }
+    }
+
+    #[test]
+    fn a_clearance_ramp_grows_the_price_over_training_and_is_spent_once_applied() {
+        let cfg = RewardConfig {
+            clearance: -1.0,
+            clearance_ramp_steps: 1000,
+            power: -0.0004,
+            ..RewardConfig::default()
+        };
+        let at = |s| cfg.at_training_step(s);
+        assert_eq!(at(0).clearance, 0.0);
+        assert!((at(250).clearance + 0.25).abs() < 1e-12);
+        assert_eq!(at(1000).clearance, -1.0);
+        assert_eq!(at(5000).clearance, -1.0);
+        // only the clearance weight moves
+        assert_eq!(at(250).power, -0.0004);
+        // applied twice, the ramp acts once
+        assert_eq!(at(250).at_training_step(250), at(250));
+        // without a ramp, the weights are as written at every step
+        let flat = RewardConfig {
+            clearance_ramp_steps: 0,
+            ..cfg.clone()
+        };
+        assert_eq!(flat.at_training_step(0), flat);
     }
 
     #[test]

@@ -193,6 +193,18 @@ impl TrainConfig {
         self.run.reward_scale.unwrap_or(1.0 - self.ppo.gamma)
     }
 
+    /// The config in force for update `update` (0 the first): the reward's weights
+    /// [`at_training_step`](RewardConfig::at_training_step) the update's first control
+    /// step, the rest as written. Every rollout of training goes through this.
+    pub fn at_update(&self, update: u64) -> TrainConfig {
+        TrainConfig {
+            reward: self
+                .reward
+                .at_training_step(update.saturating_mul(self.run.batch_steps as u64)),
+            ..self.clone()
+        }
+    }
+
     /// Policy decisions (PPO transitions) each environment makes per update:
     /// `batch_steps` counts control steps, `decimation` of them per decision.
     pub fn steps_per_env(&self) -> usize {

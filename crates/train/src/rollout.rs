@@ -95,6 +95,7 @@ pub fn collect(
     pool: &rayon::ThreadPool,
 ) -> Result<(Rollout, RolloutStats), TrainError> {
     let start = Instant::now();
+    let cfg = &cfg.at_update(update);
     let parts: Vec<Result<RolloutPart, TrainError>> = match cfg.run.streams {
         Streams::Environment => run_envs_queued(ppo, robot, scenario, cfg, update, pool),
         Streams::Worker => {
@@ -199,6 +200,8 @@ pub fn collect_part(
     envs: std::ops::Range<usize>,
 ) -> Result<RolloutPart, TrainError> {
     let start = Instant::now();
+    // a no-op where `collect` has already applied it
+    let cfg = &cfg.at_update(update);
     if envs.is_empty() || envs.end > cfg.run.envs {
         return Err(TrainError::Ppo(format!(
             "environments {}..{} are not a part of the config's {}",

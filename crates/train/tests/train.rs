@@ -404,3 +404,28 @@ fn a_run_with_a_stream_per_environment_is_the_same_on_any_number_of_threads() {
     assert_ne!(worker[0], worker[1]);
     assert_ne!(worker[0], runs[0].0, "the two schemes draw differently");
 }
+
+#[test]
+fn a_clearance_ramp_starts_the_run_unpriced_and_prices_in_part_on_the_way() {
+    let dir = tmp("ramp");
+    // a margin wide enough that the nominal pose is priced
+    let priced = "[reward]\nattitude_weights = [1.0, 1.0, 1.0]\nself_collision = -0.03\nmotor_reversal = -0.001\nclearance = -5.0\nclearance_m = 0.1\n";
+    let losses = |name: &str, extra: &str| {
+        let d = dir.join(name);
+        std::fs::create_dir_all(&d).unwrap();
+        let out = d.join("run");
+        run(&tiny_config(&d, extra), &out, None, false).unwrap();
+        learning_columns(&out)
+            .iter()
+            .map(|r| (r.3, r.4))
+            .collect::<Vec<_>>()
+    };
+    let plain = losses("plain", "");
+    let full = losses("full", priced);
+    // 96 control steps per update: update 0 at 0, update 1 at half the weight
+    let ramped = losses("ramped", &format!("{priced}clearance_ramp_steps = 192\n"));
+    assert_ne!(full[0], plain[0], "the price acts on the first update");
+    assert_eq!(ramped[0], plain[0], "a ramp's first update is unpriced");
+    assert_ne!(ramped[1], plain[1], "and its second priced");
+    assert_ne!(ramped[1], full[1], "in part");
+}
