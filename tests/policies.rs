@@ -5,7 +5,7 @@
 
 mod common;
 
-use astrodog_env::{run_episode, Episode, RewardConfig};
+use astrodog_env::{run_episode, Controller, Episode, RewardConfig, ZeroPolicy};
 use astrodog_sim::{Fidelity, Scenario};
 use astrodog_train::PolicyController;
 use common::{repo, robot};
@@ -90,4 +90,50 @@ fn attitude_policy_levels_the_robot_from_three_axis_starts() {
 #[test]
 fn robust_policy_lands_ready_from_perturbed_tumbling_takeoffs() {
     check_by("robust", "robust", Outcome::LandingReady, 0.95, 0.03);
+}
+
+#[test]
+fn the_landing_bonus_is_paid_for_the_landing_verdict_and_for_nothing_else() {
+    // the robust policy and a still robot on the first public robust starts: the
+    // episode's reward with a bonus less that without is the bonus exactly where `eval`
+    // finds the episode landing-ready, nothing where it does not
+    let robot = robot();
+    let files = common::files("tests/scenarios/eval/robust", "toml");
+    let path = repo("policies/robust.safetensors");
+    let bonus = 40.0;
+    let priced = RewardConfig {
+        landing_bonus: bonus,
+        ..RewardConfig::default()
+    };
+    let outcomes: Vec<bool> = files[..3]
+        .par_iter()
+        .flat_map_iter(|f| {
+            let sc = Scenario::from_file(f).unwrap();
+            [true, false].map(|policy| {
+                let run = |reward: RewardConfig| {
+                    let mut c: Box<dyn Controller> = if policy {
+                        Box::new(PolicyController::load(&path, &robot, &sc).unwrap())
+                    } else {
+                        Box::new(ZeroPolicy::new(&robot))
+                    };
+                    let sim = sc.build_sim(&robot, Some(Fidelity::Fast)).unwrap();
+                    let mut ep = Episode::new(sim, sc.clone());
+                    run_episode(&mut ep, c.as_mut(), reward, &mut []).unwrap()
+                };
+                let plain = run(RewardConfig::default());
+                let paid = run(priced.clone());
+                let ready = plain.landing_ready == Some(true);
+                assert_eq!(paid.landing_ready, plain.landing_ready);
+                let got = paid.total_reward - plain.total_reward;
+                let want = if ready { bonus } else { 0.0 };
+                assert!(
+                    (got - want).abs() < 1e-6,
+                    "{}: paid {got} for a landing-ready verdict of {ready}",
+                    sc.name
+                );
+                ready
+            })
+        })
+        .collect();
+    assert!(outcomes.contains(&true) && outcomes.contains(&false));
 }

@@ -94,6 +94,16 @@ pub struct RewardConfig {
     /// off the trunk. Every other command prices at the full weight.
     #[serde(default)]
     pub clearance_ramp_steps: u64,
+    /// Not in the seed (0, off, by default): added once, to the reward of the
+    /// scenario's last control step, when the episode ends landing-ready by `eval`'s
+    /// verdict: every axis within the scenario's success tolerance of the goal, and over
+    /// the last [`crate::LANDING_WINDOW_S`] joint speed rms at most
+    /// [`crate::LANDING_MAX_JOINT_SPEED_RMS`], no self-collision, all four feet under
+    /// the trunk at the end. A positive weight rewards the verdict itself, where the
+    /// attitude terms are nearly flat (`exp(-e^2)` is 0.97 at 10 deg, 0.93 at 15).
+    /// Reported in the landing term; no bonus in a scenario without a success tolerance.
+    #[serde(default)]
+    pub landing_bonus: f64,
 }
 
 /// The link pairs whose distance the `clearance` term watches: the trunk against each
@@ -142,6 +152,7 @@ impl Default for RewardConfig {
             clearance_m: default_clearance_m(),
             clearance_foot_m: None,
             clearance_ramp_steps: 0,
+            landing_bonus: 0.0,
         }
     }
 }
@@ -176,6 +187,7 @@ impl RewardConfig {
             self.clearance,
             self.clearance_m,
             self.clearance_foot_m.unwrap_or(1.0),
+            self.landing_bonus,
         ];
         if !all.iter().all(|w| w.is_finite()) {
             return Err("reward: every weight must be finite".into());
@@ -226,8 +238,11 @@ impl RewardConfig {
 pub struct RewardInput<'a> {
     /// The trunk's true attitude.
     pub attitude: &'a UnitQuaternion<f64>,
-    /// Time left (s) to the scenario's end after this step.
+    /// Time left (s) to the landing after this step.
     pub time_left: f64,
+    /// Time left (s) to the scenario's end after this step, where the landing verdict
+    /// of `landing_bonus` is judged (infinite: no judging).
+    pub to_end_s: f64,
     /// Whether any link pair is in contact.
     pub any_contact: bool,
     /// Drive torques (N m).
@@ -259,6 +274,13 @@ pub struct RewardState {
     aim: Option<Goal>,
     last_sign: [f64; NUM_JOINTS],
     last_error: Option<f64>,
+    /// The scenario's success tolerance (deg), which `landing_bonus` judges by.
+    tolerance_deg: Option<f64>,
+    /// The landing window's steps so far: how many, summed mean squared joint speed,
+    /// and with contact.
+    window: (usize, f64, usize),
+    /// Whether the landing verdict has been judged.
+    judged: bool,
 }
 
 impl RewardState {
@@ -270,7 +292,17 @@ impl RewardState {
             aim: None,
             last_sign: [0.0; NUM_JOINTS],
             last_error: None,
+            tolerance_deg: None,
+            window: (0, 0.0, 0),
+            judged: false,
         }
+    }
+
+    /// The success tolerance (deg) by which `landing_bonus` judges the landing (none:
+    /// no bonus).
+    pub fn judging_within(mut self, tolerance_deg: Option<f64>) -> Self {
+        self.tolerance_deg = tolerance_deg;
+        self
     }
 
     /// Notes the episode's first attitude, from which the first step's progress counts
@@ -327,6 +359,7 @@ impl RewardState {
         let RewardInput {
             attitude,
             time_left,
+            to_end_s,
             any_contact,
             tau,
             qd,
@@ -364,12 +397,14 @@ impl RewardState {
             None => 0.0,
         };
         let c = &self.cfg;
-        let mean_sq = if c.joint_speed != 0.0 || c.stillness != 0.0 || c.landing_joint_speed != 0.0
-        {
-            qd.iter().map(|v| v * v).sum::<f64>() / NUM_JOINTS as f64
-        } else {
-            0.0
-        };
+        let judges = c.landing_bonus != 0.0 && self.tolerance_deg.is_some();
+        let mean_sq =
+            if c.joint_speed != 0.0 || c.stillness != 0.0 || c.landing_joint_speed != 0.0 || judges
+            {
+                qd.iter().map(|v| v * v).sum::<f64>() / NUM_JOINTS as f64
+            } else {
+                0.0
+            };
         let joint_speed = c.joint_speed * mean_sq;
         let stillness = if c.stillness != 0.0 {
             c.stillness * (-mean_sq / (c.stillness_scale_radps * c.stillness_scale_radps)).exp()
@@ -397,8 +432,13 @@ impl RewardState {
         } else {
             1.0
         };
+        let bonus = if judges {
+            self.judge(attitude, to_end_s, mean_sq, any_contact, feet_under)
+        } else {
+            0.0
+        };
         let landing =
-            (joint_speed + stance + stillness) * gate + window_speed + power + action_rate;
+            (joint_speed + stance + stillness) * gate + window_speed + power + action_rate + bonus;
         RewardTerms {
             attitude: attitude_terms,
             self_collision,
@@ -410,6 +450,44 @@ impl RewardState {
                 + motor_reversal
                 + progress
                 + landing,
+        }
+    }
+
+    /// `landing_bonus` at the scenario's last step if the episode ends landing-ready
+    /// (as [`crate::EpisodeMeter`] judges it), else 0; the landing window's steps are
+    /// noted on the way.
+    fn judge(
+        &mut self,
+        attitude: &UnitQuaternion<f64>,
+        to_end_s: f64,
+        mean_sq: f64,
+        any_contact: bool,
+        feet_under: usize,
+    ) -> f64 {
+        if self.judged || to_end_s > crate::LANDING_WINDOW_S + 1e-9 {
+            return 0.0;
+        }
+        let w = &mut self.window;
+        w.0 += 1;
+        w.1 += mean_sq;
+        w.2 += usize::from(any_contact);
+        if to_end_s > 1e-6 {
+            return 0.0;
+        }
+        self.judged = true;
+        let Some(tol) = self.tolerance_deg else {
+            return 0.0;
+        };
+        let e = self.goal.error(attitude).map(f64::to_degrees);
+        let (n, speed_sq, contacts) = self.window;
+        let ready = e.iter().all(|x| x.abs() <= tol)
+            && (speed_sq / n.max(1) as f64).sqrt() <= crate::LANDING_MAX_JOINT_SPEED_RMS
+            && contacts == 0
+            && feet_under == 4;
+        if ready {
+            self.cfg.landing_bonus
+        } else {
+            0.0
         }
     }
 
@@ -425,8 +503,9 @@ impl RewardState {
         let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
         self.compute(&RewardInput {
             attitude: &q,
-            // a frame on its own: as if in the landing window
+            // a frame on its own: as if in the landing window, no verdict judged
             time_left: 0.0,
+            to_end_s: f64::INFINITY,
             any_contact: !frame.self_collisions.is_empty(),
             tau: &frame.tau,
             qd: &frame.qd,
@@ -585,6 +664,7 @@ mod tests {
             r.compute(&RewardInput {
                 attitude: &q,
                 time_left: 0.0,
+                to_end_s: f64::INFINITY,
                 any_contact,
                 tau: &tau,
                 qd: &tau,
@@ -669,6 +749,7 @@ mod tests {
             RewardInput {
                 attitude: q,
                 time_left: 0.0,
+                to_end_s: f64::INFINITY,
                 any_contact: false,
                 tau,
                 qd: tau,
@@ -707,6 +788,7 @@ mod tests {
         let input = RewardInput {
             attitude: &q,
             time_left: 0.0,
+            to_end_s: f64::INFINITY,
             any_contact: false,
             tau: &tau,
             qd: &qd,
@@ -784,6 +866,7 @@ mod tests {
         let mut w = RewardState::new(windowed, Goal::from_euler([0.0; 3], false));
         let early = w.compute(&RewardInput {
             time_left: 1.5,
+            to_end_s: f64::INFINITY,
             ..input
         });
         assert!(
@@ -793,6 +876,7 @@ mod tests {
         );
         let late = w.compute(&RewardInput {
             time_left: 1.0,
+            to_end_s: f64::INFINITY,
             ..input
         });
         assert!(
@@ -813,6 +897,7 @@ mod tests {
                 .compute(&RewardInput {
                     attitude: a,
                     time_left: left,
+                    to_end_s: f64::INFINITY,
                     ..input
                 })
                 .landing;
@@ -841,6 +926,7 @@ mod tests {
             r.compute(&RewardInput {
                 attitude: &q,
                 time_left: 0.0,
+                to_end_s: f64::INFINITY,
                 any_contact: false,
                 tau: &tau,
                 qd: &[v; NUM_JOINTS],
@@ -861,5 +947,76 @@ mod tests {
             ..RewardConfig::default()
         };
         assert!(bad.validate().is_err());
+    }
+
+    #[test]
+    fn the_landing_bonus_is_paid_once_at_the_end_for_the_landing_verdict_alone() {
+        let tau = [0.0; NUM_JOINTS];
+        let level = UnitQuaternion::identity();
+        let off = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 15f64.to_radians());
+        let cfg = RewardConfig {
+            landing_bonus: 50.0,
+            ..RewardConfig::default()
+        };
+        let goal = Goal::from_euler([0.0; 3], false);
+        // a step `left` s before the end: (off the goal, in contact, joint speed, feet under)
+        type Step = fn(f64) -> (bool, bool, f64, usize);
+        let nominal: Step = |_| (false, false, 0.0, 4);
+        // an episode's last 1.5 s in quarter seconds and one step after: the bonus (in
+        // the landing term) of each step
+        let episode = |tol: Option<f64>, step: Step| {
+            let mut r = RewardState::new(cfg.clone(), goal).judging_within(tol);
+            (0..=7)
+                .map(|k| {
+                    let left = (1.5 - 0.25 * k as f64).max(0.0);
+                    let (away, any_contact, speed, feet_under) = step(left);
+                    r.compute(&RewardInput {
+                        attitude: if away { &off } else { &level },
+                        time_left: left,
+                        to_end_s: left,
+                        any_contact,
+                        tau: &tau,
+                        qd: &[speed; NUM_JOINTS],
+                        feet_under,
+                        action_change: 0.0,
+                        approach: 0.0,
+                    })
+                    .landing
+                })
+                .collect::<Vec<_>>()
+        };
+        // paid at the last step, once
+        let ready = episode(Some(10.0), nominal);
+        assert_eq!(ready, vec![0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 50.0, 0.0]);
+        // a contact before the window does not spoil the verdict
+        let early_contact = episode(Some(10.0), |left| (false, left > 1.2, 0.0, 4));
+        assert_eq!(early_contact[6], 50.0);
+        // each part of the verdict missed: no bonus
+        let misses: [(&str, Step); 4] = [
+            ("off the goal at the end", |left| {
+                (left == 0.0, false, 0.0, 4)
+            }),
+            ("a contact in the window", |left| {
+                (false, left == 0.5, 0.0, 4)
+            }),
+            ("legs moving in the window", |left| {
+                (false, false, if left <= 1.0 { 0.6 } else { 0.0 }, 4)
+            }),
+            ("a foot above the trunk", |left| {
+                (false, false, 0.0, if left == 0.0 { 3 } else { 4 })
+            }),
+        ];
+        for (what, step) in misses {
+            let got = episode(Some(10.0), step);
+            assert!(got.iter().all(|&b| b == 0.0), "{what}: {got:?}");
+        }
+        // no success tolerance: no bonus
+        assert!(episode(None, nominal).iter().all(|&b| b == 0.0));
+        assert!(RewardConfig {
+            landing_bonus: f64::NAN,
+            ..RewardConfig::default()
+        }
+        .validate()
+        .is_err());
     }
 }

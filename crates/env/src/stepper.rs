@@ -352,7 +352,8 @@ impl Stepper {
     /// steps.
     pub fn new(sim: Sim, scenario: Scenario, reward: RewardConfig, decimation: usize) -> Self {
         let goal = scenario.goal();
-        let mut rs = RewardState::new(reward, goal);
+        let mut rs = RewardState::new(reward, goal)
+            .judging_within(scenario.success.as_ref().map(|s| s.tolerance_deg));
         rs.start_from(&sim.attitude());
         let p = &scenario.perturb;
         let bias = UnitQuaternion::from_scaled_axis(Vector3::from(
@@ -702,6 +703,7 @@ impl Stepper {
         Ok(self.reward.compute(&RewardInput {
             attitude: &self.sim.attitude(),
             time_left: self.time_left(),
+            to_end_s: self.scenario.duration_s - self.sim.time(),
             any_contact: !self.sim.self_contacts().is_empty(),
             tau: &self.sim.pd_torques(),
             qd: &self.sim.joint_velocities(),
@@ -780,7 +782,8 @@ impl Stepper {
     }
 
     fn reward_needs_feet(&self) -> bool {
-        self.reward.config().stance != 0.0
+        let c = self.reward.config();
+        c.stance != 0.0 || c.landing_bonus != 0.0
     }
 
     /// How many of the four feet are below the trunk's plane (in the trunk frame).
