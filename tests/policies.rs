@@ -96,7 +96,8 @@ fn robust_policy_lands_ready_from_perturbed_tumbling_takeoffs() {
 fn the_landing_bonus_is_paid_for_the_landing_verdict_and_for_nothing_else() {
     // the robust policy and a still robot on the first public robust starts: the
     // episode's reward with a bonus less that without is the bonus exactly where `eval`
-    // finds the episode landing-ready, nothing where it does not
+    // finds the episode landing-ready, nothing where it does not; scaled by the strikes
+    // on the way, `exp(-n / k)` of it, with `n` the frames of leg contact `eval` counts
     let robot = robot();
     let files = common::files("tests/scenarios/eval/robust", "toml");
     let path = repo("policies/robust.safetensors");
@@ -105,7 +106,12 @@ fn the_landing_bonus_is_paid_for_the_landing_verdict_and_for_nothing_else() {
         landing_bonus: bonus,
         ..RewardConfig::default()
     };
-    let outcomes: Vec<bool> = files[..3]
+    let k = 20.0;
+    let scaled = RewardConfig {
+        landing_bonus_contact_steps: k,
+        ..priced.clone()
+    };
+    let outcomes: Vec<(bool, usize)> = files[..3]
         .par_iter()
         .flat_map_iter(|f| {
             let sc = Scenario::from_file(f).unwrap();
@@ -131,9 +137,19 @@ fn the_landing_bonus_is_paid_for_the_landing_verdict_and_for_nothing_else() {
                     "{}: paid {got} for a landing-ready verdict of {ready}",
                     sc.name
                 );
-                ready
+                let struck = plain.self_collision_steps;
+                let got = run(scaled.clone()).total_reward - plain.total_reward;
+                let want = want * (-(struck as f64) / k).exp();
+                assert!(
+                    (got - want).abs() < 1e-6,
+                    "{}: paid {got} after {struck} frames of contact, ready {ready}",
+                    sc.name
+                );
+                (ready, struck)
             })
         })
         .collect();
-    assert!(outcomes.contains(&true) && outcomes.contains(&false));
+    assert!(outcomes.iter().any(|o| !o.0));
+    // a landing after strikes, so that the scaling is tried
+    assert!(outcomes.iter().any(|&(ready, struck)| ready && struck > 0));
 }

@@ -104,6 +104,13 @@ pub struct RewardConfig {
     /// Reported in the landing term; no bonus in a scenario without a success tolerance.
     #[serde(default)]
     pub landing_bonus: f64,
+    /// Not in the seed (0, off, by default): with it positive, `landing_bonus` is paid
+    /// times `exp(-n / landing_bonus_contact_steps)`, `n` the episode's control steps
+    /// with leg contact (any contact in the landing window forfeits the bonus anyway):
+    /// the verdict is worth less the more the legs struck on the way to it, while a
+    /// landing bought with a strike is still worth more than none.
+    #[serde(default)]
+    pub landing_bonus_contact_steps: f64,
 }
 
 /// The link pairs whose distance the `clearance` term watches: the trunk against each
@@ -153,6 +160,7 @@ impl Default for RewardConfig {
             clearance_foot_m: None,
             clearance_ramp_steps: 0,
             landing_bonus: 0.0,
+            landing_bonus_contact_steps: 0.0,
         }
     }
 }
@@ -188,6 +196,7 @@ impl RewardConfig {
             self.clearance_m,
             self.clearance_foot_m.unwrap_or(1.0),
             self.landing_bonus,
+            self.landing_bonus_contact_steps,
         ];
         if !all.iter().all(|w| w.is_finite()) {
             return Err("reward: every weight must be finite".into());
@@ -206,6 +215,9 @@ impl RewardConfig {
         }
         if self.clearance_foot_m.is_some_and(|m| m <= 0.0) {
             return Err("reward: clearance_foot_m must be positive".into());
+        }
+        if self.landing_bonus_contact_steps < 0.0 {
+            return Err("reward: landing_bonus_contact_steps must be at least 0".into());
         }
         Ok(())
     }
@@ -259,6 +271,12 @@ pub struct RewardInput<'a> {
     pub approach: f64,
 }
 
+/// Whether a step `to_end_s` s before the scenario's end is its last, where the landing
+/// verdict of `landing_bonus` is judged.
+pub(crate) fn at_scenario_end(to_end_s: f64) -> bool {
+    to_end_s <= 1e-6
+}
+
 /// Per-axis attitude error (rad) of a frame against a goal.
 pub fn attitude_error(frame: &Frame, goal: &Goal) -> Vector3<f64> {
     let [w, x, y, z] = frame.quat_wxyz;
@@ -281,6 +299,8 @@ pub struct RewardState {
     window: (usize, f64, usize),
     /// Whether the landing verdict has been judged.
     judged: bool,
+    /// The episode's control steps with leg contact so far.
+    contact_steps: usize,
 }
 
 impl RewardState {
@@ -295,6 +315,7 @@ impl RewardState {
             tolerance_deg: None,
             window: (0, 0.0, 0),
             judged: false,
+            contact_steps: 0,
         }
     }
 
@@ -396,8 +417,10 @@ impl RewardState {
             Some(before) => self.cfg.progress * (before - now),
             None => 0.0,
         };
+        self.contact_steps += usize::from(any_contact);
         let c = &self.cfg;
-        let judges = c.landing_bonus != 0.0 && self.tolerance_deg.is_some();
+        let judging = self.tolerance_deg.filter(|_| c.landing_bonus != 0.0);
+        let judges = judging.is_some();
         let mean_sq =
             if c.joint_speed != 0.0 || c.stillness != 0.0 || c.landing_joint_speed != 0.0 || judges
             {
@@ -432,10 +455,9 @@ impl RewardState {
         } else {
             1.0
         };
-        let bonus = if judges {
-            self.judge(attitude, to_end_s, mean_sq, any_contact, feet_under)
-        } else {
-            0.0
+        let bonus = match judging {
+            Some(tol) => self.judge(tol, attitude, to_end_s, mean_sq, any_contact, feet_under),
+            None => 0.0,
         };
         let landing =
             (joint_speed + stance + stillness) * gate + window_speed + power + action_rate + bonus;
@@ -453,11 +475,13 @@ impl RewardState {
         }
     }
 
-    /// `landing_bonus` at the scenario's last step if the episode ends landing-ready
-    /// (as [`crate::EpisodeMeter`] judges it), else 0; the landing window's steps are
-    /// noted on the way.
+    /// `landing_bonus` (less for the strikes on the way, by
+    /// `landing_bonus_contact_steps`) at the scenario's last step if the episode ends
+    /// landing-ready within `tol` (deg) of the goal (as [`crate::EpisodeMeter`] judges
+    /// it), else 0; the landing window's steps are noted on the way.
     fn judge(
         &mut self,
+        tol: f64,
         attitude: &UnitQuaternion<f64>,
         to_end_s: f64,
         mean_sq: f64,
@@ -471,23 +495,24 @@ impl RewardState {
         w.0 += 1;
         w.1 += mean_sq;
         w.2 += usize::from(any_contact);
-        if to_end_s > 1e-6 {
+        if !at_scenario_end(to_end_s) {
             return 0.0;
         }
         self.judged = true;
-        let Some(tol) = self.tolerance_deg else {
-            return 0.0;
-        };
         let e = self.goal.error(attitude).map(f64::to_degrees);
         let (n, speed_sq, contacts) = self.window;
         let ready = e.iter().all(|x| x.abs() <= tol)
             && (speed_sq / n.max(1) as f64).sqrt() <= crate::LANDING_MAX_JOINT_SPEED_RMS
             && contacts == 0
-            && feet_under == 4;
-        if ready {
-            self.cfg.landing_bonus
+            && feet_under == crate::FEET.len();
+        if !ready {
+            return 0.0;
+        }
+        let k = self.cfg.landing_bonus_contact_steps;
+        if k > 0.0 {
+            self.cfg.landing_bonus * (-(self.contact_steps as f64) / k).exp()
         } else {
-            0.0
+            self.cfg.landing_bonus
         }
     }
 
@@ -1014,6 +1039,55 @@ mod tests {
         assert!(episode(None, nominal).iter().all(|&b| b == 0.0));
         assert!(RewardConfig {
             landing_bonus: f64::NAN,
+            ..RewardConfig::default()
+        }
+        .validate()
+        .is_err());
+    }
+
+    #[test]
+    fn the_strikes_on_the_way_scale_the_landing_bonus_down_and_never_below_zero() {
+        let tau = [0.0; NUM_JOINTS];
+        let level = UnitQuaternion::identity();
+        let goal = Goal::from_euler([0.0; 3], false);
+        // a landing-ready episode of 2 s in tenths, in contact for its first `struck`
+        // steps (all before the last second): the bonus paid at its end
+        let paid = |contact_steps: f64, struck: usize| {
+            let cfg = RewardConfig {
+                landing_bonus: 50.0,
+                landing_bonus_contact_steps: contact_steps,
+                ..RewardConfig::default()
+            };
+            let mut r = RewardState::new(cfg, goal).judging_within(Some(10.0));
+            (0..=20)
+                .map(|k| {
+                    let left = 2.0 - 0.1 * k as f64;
+                    r.compute(&RewardInput {
+                        attitude: &level,
+                        time_left: left.max(0.0),
+                        to_end_s: if k == 20 { 0.0 } else { left },
+                        any_contact: k < struck,
+                        tau: &tau,
+                        qd: &[0.0; NUM_JOINTS],
+                        feet_under: 4,
+                        action_change: 0.0,
+                        approach: 0.0,
+                    })
+                    .landing
+                })
+                .sum::<f64>()
+        };
+        // off: the strikes before the window cost nothing
+        assert_eq!(paid(0.0, 5), 50.0);
+        // on: no strike, the whole bonus; n strikes, exp(-n / k) of it
+        assert_eq!(paid(4.0, 0), 50.0);
+        for n in [1, 4, 8] {
+            let want = 50.0 * (-(n as f64) / 4.0).exp();
+            assert!((paid(4.0, n) - want).abs() < 1e-9, "{n} strikes");
+        }
+        assert!(paid(4.0, 8) > 0.0);
+        assert!(RewardConfig {
+            landing_bonus_contact_steps: -1.0,
             ..RewardConfig::default()
         }
         .validate()

@@ -695,7 +695,8 @@ impl Stepper {
             let aim = self.drifting_aim();
             self.reward.aim(aim);
         }
-        let feet_under = if self.reward_needs_feet() {
+        let to_end_s = self.scenario.duration_s - self.sim.time();
+        let feet_under = if self.reward_needs_feet(to_end_s) {
             self.feet_under()
         } else {
             0
@@ -703,7 +704,7 @@ impl Stepper {
         Ok(self.reward.compute(&RewardInput {
             attitude: &self.sim.attitude(),
             time_left: self.time_left(),
-            to_end_s: self.scenario.duration_s - self.sim.time(),
+            to_end_s,
             any_contact: !self.sim.self_contacts().is_empty(),
             tau: &self.sim.pd_torques(),
             qd: &self.sim.joint_velocities(),
@@ -781,9 +782,12 @@ impl Stepper {
         self.sim.phase().is_none_or(|p| p == Phase::Flight)
     }
 
-    fn reward_needs_feet(&self) -> bool {
+    /// Whether this step's reward counts the feet under the trunk: every step for the
+    /// `stance` term, the scenario's last (`to_end_s` s to its end) for the landing
+    /// verdict of `landing_bonus`.
+    fn reward_needs_feet(&self, to_end_s: f64) -> bool {
         let c = self.reward.config();
-        c.stance != 0.0 || c.landing_bonus != 0.0
+        c.stance != 0.0 || (c.landing_bonus != 0.0 && crate::reward::at_scenario_end(to_end_s))
     }
 
     /// How many of the four feet are below the trunk's plane (in the trunk frame).
