@@ -429,3 +429,29 @@ fn a_clearance_ramp_starts_the_run_unpriced_and_prices_in_part_on_the_way() {
     assert_ne!(ramped[1], plain[1], "and its second priced");
     assert_ne!(ramped[1], full[1], "in part");
 }
+
+#[test]
+fn every_recipe_in_policies_loads_and_finds_the_policy_it_starts_from() {
+    // a recipe's typo or a missing starting policy would otherwise surface only when
+    // someone trains it, minutes or hours later
+    let dir = repo("policies");
+    let mut recipes: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.to_string_lossy().ends_with(".train.toml"))
+        .collect();
+    recipes.sort();
+    assert!(recipes.len() >= 5, "the five shipped recipes at least");
+    for p in &recipes {
+        let loaded = TrainConfig::load(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+        if let Some(init) = &loaded.config.run.init_policy {
+            let from = dir.join(init);
+            assert!(
+                astrodog_ppo::Policy::load(&from).is_ok(),
+                "{}: init_policy {} does not load",
+                p.display(),
+                from.display()
+            );
+        }
+    }
+}
