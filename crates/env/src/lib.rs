@@ -21,6 +21,7 @@ pub use mdp::{
 };
 pub use reward::{
     attitude_error, RewardConfig, RewardInput, RewardState, RewardTerms, CLEARANCE_PAIRS,
+    CLEARANCE_REAR_PAIRS,
 };
 pub use runner::{
     pair_frames, run_episode, run_stepper, Episode, EpisodeMeter, EpisodeSummary, FrameSink,

@@ -71,7 +71,7 @@ pub struct RewardConfig {
     #[serde(default)]
     pub landing_joint_speed: f64,
     /// Not in the seed (0, off, by default): times the legs' approach to a strike, per
-    /// control step: the sum over the watched link pairs ([`CLEARANCE_PAIRS`]) of
+    /// control step: the sum over the watched link pairs ([`RewardConfig::clearance_pairs`]) of
     /// `max(0, 1 - d / clearance_m)`, `d` the pair's distance (m). A negative weight
     /// prices a leg's approach to the trunk or to another leg before the contact that
     /// `self_collision` prices, so that the price grows as a strike nears. Reported in
@@ -94,6 +94,12 @@ pub struct RewardConfig {
     /// off the trunk. Every other command prices at the full weight.
     #[serde(default)]
     pub clearance_ramp_steps: u64,
+    /// Not in the seed (false, off, by default): the `clearance` term watches the rear
+    /// legs against each other too ([`CLEARANCE_REAR_PAIRS`]: each of the rear left
+    /// leg's thigh, calf and foot against each of the rear right leg's), where a third
+    /// or more of the robust policies' strikes are.
+    #[serde(default)]
+    pub clearance_rear_pairs: bool,
     /// Not in the seed (0, off, by default): added once, to the reward of the
     /// scenario's last control step, when the episode ends landing-ready by `eval`'s
     /// verdict: every axis within the scenario's success tolerance of the goal, and over
@@ -139,6 +145,22 @@ pub const CLEARANCE_PAIRS: [[&str; 2]; 20] = [
     ["RR_foot", "FR_calf"],
 ];
 
+/// The rear legs' left-right link pairs, which the `clearance` term watches besides
+/// [`CLEARANCE_PAIRS`] with [`RewardConfig::clearance_rear_pairs`]: each of the rear
+/// left leg's thigh, calf and foot against each of the rear right leg's (13 cm or more
+/// apart in the nominal pose).
+pub const CLEARANCE_REAR_PAIRS: [[&str; 2]; 9] = [
+    ["RL_thigh", "RR_thigh"],
+    ["RL_thigh", "RR_calf"],
+    ["RL_thigh", "RR_foot"],
+    ["RL_calf", "RR_thigh"],
+    ["RL_calf", "RR_calf"],
+    ["RL_calf", "RR_foot"],
+    ["RL_foot", "RR_thigh"],
+    ["RL_foot", "RR_calf"],
+    ["RL_foot", "RR_foot"],
+];
+
 impl Default for RewardConfig {
     fn default() -> Self {
         Self {
@@ -159,6 +181,7 @@ impl Default for RewardConfig {
             clearance_m: default_clearance_m(),
             clearance_foot_m: None,
             clearance_ramp_steps: 0,
+            clearance_rear_pairs: false,
             landing_bonus: 0.0,
             landing_bonus_contact_steps: 0.0,
         }
@@ -233,6 +256,20 @@ impl RewardConfig {
             cfg.clearance_ramp_steps = 0;
         }
         cfg
+    }
+
+    /// The link pairs (by name) the `clearance` term watches: [`CLEARANCE_PAIRS`], and
+    /// [`CLEARANCE_REAR_PAIRS`] with `clearance_rear_pairs`; none where the term is off.
+    pub fn clearance_pairs(&self) -> Vec<[&'static str; 2]> {
+        if self.clearance == 0.0 {
+            return Vec::new();
+        }
+        let rear: &[[&str; 2]] = if self.clearance_rear_pairs {
+            &CLEARANCE_REAR_PAIRS
+        } else {
+            &[]
+        };
+        CLEARANCE_PAIRS.iter().chain(rear).copied().collect()
     }
 
     /// The distance (m) from which the `clearance` term counts for a watched pair of
@@ -732,6 +769,43 @@ mod tests {
             let m = cfg.clearance_margin_m([a, b]);
             assert_eq!(m, if foot { 0.05 } else { 0.02 }, "{a}-{b}");
         }
+    }
+
+    #[test]
+    fn the_rear_pairs_join_the_watched_pairs_only_when_asked_and_only_with_the_term_on() {
+        let on = RewardConfig {
+            clearance: -1.0,
+            ..RewardConfig::default()
+        };
+        assert_eq!(on.clearance_pairs(), CLEARANCE_PAIRS.to_vec());
+        let rear = RewardConfig {
+            clearance_rear_pairs: true,
+            ..on.clone()
+        };
+        let watched = rear.clearance_pairs();
+        assert_eq!(
+            watched.len(),
+            CLEARANCE_PAIRS.len() + CLEARANCE_REAR_PAIRS.len()
+        );
+        for [a, b] in CLEARANCE_REAR_PAIRS {
+            assert!(a.starts_with("RL_") && b.starts_with("RR_"), "{a}-{b}");
+            assert!(watched.contains(&[a, b]), "{a}-{b}");
+            assert!(!CLEARANCE_PAIRS.contains(&[a, b]) && !CLEARANCE_PAIRS.contains(&[b, a]));
+        }
+        // each of the rear left leg's three links against each of the rear right leg's
+        for l in ["RL_thigh", "RL_calf", "RL_foot"] {
+            for r in ["RR_thigh", "RR_calf", "RR_foot"] {
+                assert!(CLEARANCE_REAR_PAIRS.contains(&[l, r]), "{l}-{r}");
+            }
+        }
+        let off = RewardConfig {
+            clearance: 0.0,
+            ..rear
+        };
+        assert!(
+            off.clearance_pairs().is_empty(),
+            "the term off watches nothing"
+        );
     }
 
     #[test]

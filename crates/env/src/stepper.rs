@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::controller::Controller;
 use crate::landing::Steering;
-use crate::reward::{RewardConfig, RewardInput, RewardState, RewardTerms, CLEARANCE_PAIRS};
+use crate::reward::{RewardConfig, RewardInput, RewardState, RewardTerms};
 use crate::takeoff::Takeoff;
 use crate::touchdown::{predicted_touchdown_s, CompliantLanding};
 
@@ -363,17 +363,15 @@ impl Stepper {
         // the controllers know the nominal robot alone, not the scenario's model errors
         let model = sim.model();
         let feet = FEET.iter().filter_map(|n| model.link_index(n)).collect();
-        let clearance_pairs = if rs.config().clearance != 0.0 {
-            CLEARANCE_PAIRS
-                .iter()
-                .filter_map(|&[a, b]| {
-                    let links = [model.link_index(a)?, model.link_index(b)?];
-                    Some((links, rs.config().clearance_margin_m([a, b])))
-                })
-                .collect()
-        } else {
-            Vec::new()
-        };
+        let clearance_pairs = rs
+            .config()
+            .clearance_pairs()
+            .into_iter()
+            .filter_map(|[a, b]| {
+                let links = [model.link_index(a)?, model.link_index(b)?];
+                Some((links, rs.config().clearance_margin_m([a, b])))
+            })
+            .collect();
         let plan = scenario.takeoff_plan(model).ok().flatten();
         let takeoff = plan
             .as_ref()
@@ -808,6 +806,7 @@ impl Stepper {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::reward::{CLEARANCE_PAIRS, CLEARANCE_REAR_PAIRS};
     use astrodog_sim::Robot;
 
     fn scenario(perturb: &str) -> Scenario {
@@ -825,6 +824,41 @@ mod tests {
         let sc = scenario(perturb);
         let sim = sc.build_sim(&Robot::a1(), None).unwrap();
         Stepper::new(sim, sc, RewardConfig::default(), decimation)
+    }
+
+    #[test]
+    fn the_rear_pairs_are_clear_in_the_nominal_pose_and_priced_when_the_rear_legs_cross() {
+        let approach = |joints: &str, rear: bool| {
+            let sc = Scenario::from_toml(
+                &format!(
+                    "name = \"s\"\nduration_s = 0.2\ncontrol_hz = 240.0\n\
+                     [initial]\nattitude_deg = [0.0, 0.0, 0.0]\n[initial.joints]\n{joints}\n"
+                ),
+                "test",
+            )
+            .unwrap();
+            let sim = sc.build_sim(&Robot::a1(), None).unwrap();
+            let reward = RewardConfig {
+                clearance: -1.0,
+                clearance_foot_m: Some(0.05),
+                clearance_rear_pairs: rear,
+                ..RewardConfig::default()
+            };
+            let st = Stepper::new(sim, sc, reward, 1);
+            (st.clearance_pairs.len(), st.approach())
+        };
+        let (n, a) = approach("", true);
+        assert_eq!(n, CLEARANCE_PAIRS.len() + CLEARANCE_REAR_PAIRS.len());
+        assert_eq!(a, 0.0, "the nominal pose is clear of every watched pair");
+        // the rear legs swung in toward each other, to their hip limits
+        let crossed = "RL_hip_joint = -0.8\nRR_hip_joint = 0.8";
+        let (n, without) = approach(crossed, false);
+        assert_eq!(n, CLEARANCE_PAIRS.len());
+        let (_, with) = approach(crossed, true);
+        assert!(
+            with > without + 0.5,
+            "the rear pairs price the crossing: {with} vs {without}"
+        );
     }
 
     /// Counts its decisions; each decision's targets differ.
