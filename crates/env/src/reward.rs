@@ -96,8 +96,8 @@ pub struct RewardConfig {
     pub clearance_ramp_steps: u64,
     /// Not in the seed (false, off, by default): the `clearance` term watches the rear
     /// legs against each other too ([`CLEARANCE_REAR_PAIRS`]: each of the rear left
-    /// leg's thigh, calf and foot against each of the rear right leg's), where a third
-    /// or more of the robust policies' strikes are.
+    /// leg's thigh, calf and foot against each of the rear right leg's), where a quarter
+    /// to nearly half of the robust policies' strikes are.
     #[serde(default)]
     pub clearance_rear_pairs: bool,
     /// Not in the seed (0, off, by default): added once, to the reward of the

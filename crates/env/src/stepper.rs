@@ -829,14 +829,8 @@ mod tests {
     #[test]
     fn the_rear_pairs_are_clear_in_the_nominal_pose_and_priced_when_the_rear_legs_cross() {
         let approach = |joints: &str, rear: bool| {
-            let sc = Scenario::from_toml(
-                &format!(
-                    "name = \"s\"\nduration_s = 0.2\ncontrol_hz = 240.0\n\
-                     [initial]\nattitude_deg = [0.0, 0.0, 0.0]\n[initial.joints]\n{joints}\n"
-                ),
-                "test",
-            )
-            .unwrap();
+            // no perturbation, the named joints' angles
+            let sc = scenario(&format!("[initial.joints]\n{joints}"));
             let sim = sc.build_sim(&Robot::a1(), None).unwrap();
             let reward = RewardConfig {
                 clearance: -1.0,
