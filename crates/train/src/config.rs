@@ -32,6 +32,12 @@ pub struct RunConfig {
     /// Updates between checkpoints.
     #[serde(default = "default_checkpoint_every")]
     pub checkpoint_every: usize,
+    /// Every this many updates the policy file is also kept as
+    /// `DIR/snapshots/policy.UUUUU.safetensors` (`UUUUU` the update; 0, the default:
+    /// none), so that a run's checkpoints can be measured with `eval` afterwards;
+    /// `DIR/policy.safetensors` holds only the latest.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub snapshot_every: usize,
     /// An episode counts as a success when every axis ends within this (deg).
     #[serde(default = "default_tolerance")]
     pub success_tolerance_deg: f64,
@@ -86,6 +92,9 @@ impl Streams {
 
 fn default_batch() -> usize {
     48_000
+}
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 fn default_checkpoint_every() -> usize {
     5

@@ -15,8 +15,8 @@ mod trainer;
 pub use config::{LoadedConfig, RunConfig, Streams, TrainConfig};
 pub use policy::{build_controller, ControllerSpec, PolicyController};
 pub use trainer::{
-    checkpoint_path, metrics_path, policy_metadata, policy_path, read_metrics, train, TrainOptions,
-    TrainSummary, Trainer, UpdateRecord, POLICY_FORMAT,
+    checkpoint_path, metrics_path, policy_metadata, policy_path, read_metrics, snapshot_path,
+    train, TrainOptions, TrainSummary, Trainer, UpdateRecord, POLICY_FORMAT,
 };
 
 /// Everything that can go wrong in training or loading a policy; one line each.

@@ -126,6 +126,11 @@ pub fn metrics_path(out: &Path) -> PathBuf {
 pub fn policy_path(out: &Path) -> PathBuf {
     out.join("policy.safetensors")
 }
+/// The policy kept at `update` by `run.snapshot_every`.
+pub fn snapshot_path(out: &Path, update: u64) -> PathBuf {
+    out.join("snapshots")
+        .join(format!("policy.{update:05}.safetensors"))
+}
 
 const CSV_HEADER: &str = "update,steps,wall_s,rollout_steps_per_s,episodes,mean_return,success_rate,mean_final_error_deg,blowups,policy_loss,value_loss,entropy,approx_kl,clip_fraction,learning_rate,grad_norm,explained_variance,rollout_s,update_s,physics_share";
 
@@ -515,6 +520,16 @@ impl Trainer {
             .map_err(|e| TrainError::Io(e.to_string()))?;
         if progress.update % cfg.run.checkpoint_every as u64 == 0 {
             save(&self.ppo, progress, &self.out, &self.robot, &self.loaded)?;
+        }
+        let every = cfg.run.snapshot_every as u64;
+        if every > 0 && progress.update % every == 0 {
+            let path = snapshot_path(&self.out, progress.update);
+            std::fs::create_dir_all(path.parent().unwrap_or(&self.out))
+                .map_err(|e| TrainError::Io(format!("{}: {e}", path.display())))?;
+            let meta = policy_metadata(&self.robot, &self.loaded, progress.steps, progress.wall_s);
+            self.ppo
+                .export_policy(&path, &meta)
+                .map_err(|e| TrainError::Ppo(e.to_string()))?;
         }
         self.last = Some(rec.clone());
         Ok(rec)

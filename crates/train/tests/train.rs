@@ -6,7 +6,7 @@ use std::sync::atomic::AtomicBool;
 
 use astrodog_sim::Robot;
 use astrodog_train::{
-    read_metrics, train, PolicyController, TrainConfig, TrainError, TrainOptions,
+    read_metrics, snapshot_path, train, PolicyController, TrainConfig, TrainError, TrainOptions,
 };
 
 fn repo(p: &str) -> PathBuf {
@@ -316,6 +316,34 @@ fn a_folder_holding_a_run_is_refused_unless_resumed_or_moved_aside() {
         dir.join("run.old-2").join("metrics.csv").exists(),
         "the next free name"
     );
+}
+
+#[test]
+fn snapshots_keep_the_policy_of_every_nth_update() {
+    let dir = tmp("snapshots");
+    let cfg = tiny_config(&dir, "snapshot_every = 2\n");
+    let out = dir.join("run");
+    assert_eq!(run(&cfg, &out, None, false).unwrap().updates, 3);
+    let mut kept: Vec<_> = std::fs::read_dir(out.join("snapshots"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    kept.sort();
+    assert_eq!(kept, ["policy.00002.safetensors"]);
+    assert_eq!(
+        snapshot_path(&out, 2),
+        out.join("snapshots/policy.00002.safetensors")
+    );
+    // the snapshot is the policy a run stopped at that update ends with, and not the last
+    let stopped = dir.join("stopped");
+    run(&cfg, &stopped, Some(192), false).unwrap();
+    let at_two = actions(&snapshot_path(&out, 2));
+    assert_eq!(at_two, actions(&stopped.join("policy.safetensors")));
+    assert_ne!(at_two, actions(&out.join("policy.safetensors")));
+    // without the setting, nothing more is written
+    let plain = dir.join("plain");
+    run(&tiny_config(&dir, ""), &plain, None, false).unwrap();
+    assert!(!plain.join("snapshots").exists());
 }
 
 /// A shipped scenario with `planar` switched.
