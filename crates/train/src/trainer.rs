@@ -106,10 +106,20 @@ pub struct TrainSummary {
 }
 
 /// Whether two training configs' texts say the same thing: equal as TOML tables, so a
-/// comment or a layout change does not stop a resume but any changed value does.
+/// comment or a layout change does not stop a resume but any changed value does, except
+/// `run.checkpoint_every` and `run.snapshot_every`, which change what is written and
+/// not what is learned.
 fn same_settings(a: &str, b: &str) -> bool {
-    match (a.parse::<toml::Table>(), b.parse::<toml::Table>()) {
-        (Ok(a), Ok(b)) => a == b,
+    fn learning(text: &str) -> Option<toml::Table> {
+        let mut t = text.parse::<toml::Table>().ok()?;
+        if let Some(toml::Value::Table(run)) = t.get_mut("run") {
+            run.remove("checkpoint_every");
+            run.remove("snapshot_every");
+        }
+        Some(t)
+    }
+    match (learning(a), learning(b)) {
+        (Some(a), Some(b)) => a == b,
         _ => a == b,
     }
 }
@@ -343,7 +353,7 @@ impl Trainer {
             }
             let (ppo, extra) = Ppo::load_checkpoint(&ckpt, &cfg.ppo)
                 .map_err(|e| TrainError::Checkpoint(e.to_string()))?;
-            let progress: Progress = serde_json::from_value(extra)
+            let mut progress: Progress = serde_json::from_value(extra)
                 .map_err(|e| TrainError::Checkpoint(format!("{}: {e}", ckpt.display())))?;
             if !same_settings(&progress.config_text, &loaded.text) {
                 return Err(TrainError::Checkpoint(format!(
@@ -351,6 +361,7 @@ impl Trainer {
                     ckpt.display()
                 )));
             }
+            progress.config_text = loaded.text.clone();
             if ppo.obs_dim() != obs_dim {
                 return Err(TrainError::Checkpoint(
                     "checkpoint observation size differs from the config's".into(),

@@ -128,18 +128,20 @@ fn bad_configs_and_foreign_checkpoints_are_refused() {
     let cfg = tiny_config(&dir, "");
     let out = dir.join("run");
     run(&cfg, &out, Some(96), false).unwrap();
-    // the same settings with a comment added and the layout changed resume it
+    // the same settings with a comment added, the layout changed and snapshots asked
+    // for (what is written, not what is learned) resume it
     let text = std::fs::read_to_string(&cfg).unwrap();
     std::fs::write(
         &cfg,
         format!(
-            "# a note\n{}",
+            "# a note\n{}snapshot_every = 1\n",
             text.replace("seed = 3", "seed    = 3 # same")
         ),
     )
     .unwrap();
     let resumed = run(&cfg, &out, Some(192), true).unwrap();
     assert_eq!(resumed.steps, 192);
+    assert!(snapshot_path(&out, 2).exists());
     // another config cannot resume this checkpoint
     let other = tiny_config(&dir, "");
     std::fs::write(
