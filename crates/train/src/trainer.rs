@@ -529,9 +529,8 @@ impl Trainer {
         self.metrics
             .flush()
             .map_err(|e| TrainError::Io(e.to_string()))?;
-        if progress.update % cfg.run.checkpoint_every as u64 == 0 {
-            save(&self.ppo, progress, &self.out, &self.robot, &self.loaded)?;
-        }
+        // the snapshot before the checkpoint: a run stopped between the two redoes the
+        // update on resume and writes the same snapshot again
         let every = cfg.run.snapshot_every as u64;
         if every > 0 && progress.update % every == 0 {
             let path = snapshot_path(&self.out, progress.update);
@@ -541,6 +540,9 @@ impl Trainer {
             self.ppo
                 .export_policy(&path, &meta)
                 .map_err(|e| TrainError::Ppo(e.to_string()))?;
+        }
+        if progress.update % cfg.run.checkpoint_every as u64 == 0 {
+            save(&self.ppo, progress, &self.out, &self.robot, &self.loaded)?;
         }
         self.last = Some(rec.clone());
         Ok(rec)
