@@ -536,10 +536,7 @@ impl Trainer {
             let path = snapshot_path(&self.out, progress.update);
             std::fs::create_dir_all(path.parent().unwrap_or(&self.out))
                 .map_err(|e| TrainError::Io(format!("{}: {e}", path.display())))?;
-            let meta = policy_metadata(&self.robot, &self.loaded, progress.steps, progress.wall_s);
-            self.ppo
-                .export_policy(&path, &meta)
-                .map_err(|e| TrainError::Ppo(e.to_string()))?;
+            export(&self.ppo, &path, progress, &self.robot, &self.loaded)?;
         }
         if progress.update % cfg.run.checkpoint_every as u64 == 0 {
             save(&self.ppo, progress, &self.out, &self.robot, &self.loaded)?;
@@ -580,8 +577,19 @@ fn save(
     let extra = serde_json::to_value(progress).map_err(|e| TrainError::Io(e.to_string()))?;
     ppo.save_checkpoint(&checkpoint_path(out), &extra)
         .map_err(|e| TrainError::Checkpoint(e.to_string()))?;
+    export(ppo, &policy_path(out), progress, robot, loaded)
+}
+
+/// Writes the policy file at `path`, its metadata from the run so far.
+fn export(
+    ppo: &Ppo,
+    path: &Path,
+    progress: &Progress,
+    robot: &Robot,
+    loaded: &LoadedConfig,
+) -> Result<(), TrainError> {
     let meta = policy_metadata(robot, loaded, progress.steps, progress.wall_s);
-    ppo.export_policy(&policy_path(out), &meta)
+    ppo.export_policy(path, &meta)
         .map_err(|e| TrainError::Ppo(e.to_string()))
 }
 
