@@ -292,6 +292,17 @@ impl Steering {
                 reference[k] = reference[k].clamp(lo, hi);
             }
             out[k] = (reference[k] + self.lead_s * cmd[k]).clamp(lim.lower, lim.upper);
+            if self.settled && k % 3 == 0 {
+                // a hip's target, its lead included, turns it inwards (a left leg's,
+                // FL or RL, to -y, a right one's to +y) no further than the reference
+                // goes: a lead past that bound rests a pair of feet on each other under
+                // the trunk (the A1's rear feet, 0.45 rad inwards of the nominal pose)
+                out[k] = if (k / 3) % 2 == 0 {
+                    out[k].max(lo)
+                } else {
+                    out[k].min(hi)
+                };
+            }
         }
         self.reference = Some(reference);
         self.last = out;
@@ -454,6 +465,54 @@ mod tests {
             "prediction {off:.2} deg off a turn of {turned:.2} deg"
         );
         assert!((st.landing_error(&start, &l) - goal.error(&predicted).norm()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_hips_target_turns_it_no_further_inwards_than_the_excursion() {
+        // a large landing error drives the correction to its bounds: the hips' targets,
+        // the lead towards the PD's motion included, stay on the outer side of
+        // pose -/+ EXCURSION_RAD (left legs inwards to -y, right ones to +y)
+        let robot = Robot::a1();
+        let sc = scenario("[initial]\nattitude_deg = [25.0, -20.0, 0.0]\n");
+        let mut sim = sc.build_sim(&robot, None).unwrap();
+        let goal = Goal {
+            target: UnitQuaternion::identity(),
+            free_yaw: true,
+        };
+        let pose = robot.nominal_pose();
+        let mut st = Steering::new(&robot, goal, 20.0, 2.0, pose);
+        let (decide, n) = (8, 3 * 240);
+        let (mut reached, mut k) = (0, 0);
+        let mut t = pose;
+        while k < n {
+            if k % decide == 0 {
+                t = st.targets(
+                    &sensed_exactly(&sim, (n - k) as f64 / 240.0),
+                    decide as f64 / 240.0,
+                );
+                if st.settled {
+                    for leg in 0..4 {
+                        let j = 3 * leg;
+                        let inward = if leg % 2 == 0 {
+                            pose[j] - t[j]
+                        } else {
+                            t[j] - pose[j]
+                        };
+                        assert!(
+                            inward <= EXCURSION_RAD + 1e-12,
+                            "hip {j} {inward:.3} rad inwards"
+                        );
+                        reached += usize::from(inward > EXCURSION_RAD - 1e-9);
+                    }
+                }
+            }
+            sim.step(&t).unwrap();
+            k += 1;
+        }
+        assert!(
+            reached > 0,
+            "no hip at its inward bound: the test does not reach it"
+        );
     }
 
     #[test]
