@@ -36,7 +36,7 @@ def main():
     ap.add_argument("--every", type=int, default=1)
     ap.add_argument("--csv")
     ap.add_argument("pairs", nargs="*", help="key=value set in each snapshot's metadata")
-    a = ap.parse_args()
+    a = ap.parse_intermixed_args()
     if a.every < 1:
         sys.exit("--every must be at least 1")
     if any("=" not in p for p in a.pairs):
